@@ -1,0 +1,24 @@
+# The alignd executable and the libraries it is built from. Dependency rules:
+#   core     -> OpenCV core only (frames, pool, queues)
+#   align    -> core, OpenCV (calibration, maps); knows nothing of cameras
+#   storage  -> core, OpenCV imgcodecs (session files, index)
+#   pipeline -> core, align, storage, drivers (the stages and their threads)
+#   app      -> everything (config, command line, main)
+
+add_library(alignd_core STATIC
+  core/frame.cpp
+  core/frame_pool.cpp
+  core/frame_set.cpp
+  core/spsc_queue.cpp
+  core/wakeup.cpp)
+add_library(alignd::core ALIAS alignd_core)
+target_include_directories(alignd_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(alignd_core PUBLIC opencv_core moodycamel::readerwriterqueue Threads::Threads)
+alignd_set_warnings(alignd_core)
+
+add_subdirectory(remap)
+add_subdirectory(align)
+add_subdirectory(storage)
+add_subdirectory(health)
+add_subdirectory(pipeline)
+add_subdirectory(app)

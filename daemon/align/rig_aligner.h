@@ -1,0 +1,74 @@
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/align/calibration.h"
+#include "daemon/align/fused_map.h"
+#include "daemon/core/status.h"
+
+namespace alignd {
+
+// The maps that align one frame set at one disparity: one FusedRectifyMap per
+// camera (camera 0 the reference) and the rectangle where all cameras overlap
+// with valid pixels.
+struct MapSet {
+  double disparityPx = 0.0;
+  std::vector<FusedRectifyMap> maps;
+  cv::Rect validOverlap;
+};
+
+// Options of the rectification.
+struct RectifyOptions {
+  // cv::stereoRectify's alpha: 0 keeps only valid pixels, 1 keeps all source
+  // pixels, -1 lets OpenCV choose.
+  double alpha = 0.0;
+};
+
+// Turns a RigCalibration into maps. The common rectified frame is the one
+// cv::stereoRectify (CALIB_ZERO_DISPARITY) gives for cameras 0 and 1; every
+// further camera is rotated into the same frame. "Disparity" is the horizontal
+// shift, in rectified pixels, between camera 0 and camera 1 for the ground;
+// camera i is shifted by the matching vector f·b_i/Z (b_i its baseline in the
+// rectified frame), so one scalar aligns the whole rig.
+//
+// Thread safety: immutable after create(); buildMaps() may run on any thread
+// (the map builder runs off the frame path).
+class RigAligner {
+ public:
+  static Result<RigAligner> create(const RigCalibration& calibration,
+                                   const RectifyOptions& options = {});
+
+  // Builds all cameras' maps for the given disparity (a few tens of ms).
+  std::unique_ptr<MapSet> buildMaps(double disparityPx) const;
+
+  // d = f·B/Z: disparity of flat ground at `altitudeM` (same unit as T) below
+  // the rig, along the rectified optical axis.
+  double disparityForAltitude(double altitudeM) const;
+  double altitudeForDisparity(double disparityPx) const;
+
+  cv::Size outputSize() const { return outputSize_; }
+  int cameraCount() const { return static_cast<int>(rectRotations_.size()); }
+  double rectifiedFocalPx() const { return focalPx_; }
+  double baseline() const { return baseline_; }  // |b_1| in the calibration's unit
+  const RigCalibration& calibration() const { return calibration_; }
+  // Rectification of camera i (for tools that need the geometry).
+  const cv::Matx33d& rectRotation(int i) const { return rectRotations_[i]; }
+  // New camera matrix of camera i at disparity 0.
+  const cv::Matx33d& newCamera(int i) const { return newCameras_[i]; }
+  // Principal point shift of camera i per pixel of disparity (camera 0: zero).
+  const cv::Vec2d& shiftPerPixel(int i) const { return shiftPerPixel_[i]; }
+
+ private:
+  RigCalibration calibration_;
+  cv::Size outputSize_;
+  double focalPx_ = 0.0;
+  double baseline_ = 0.0;
+  std::vector<cv::Matx33d> rectRotations_;
+  std::vector<cv::Matx33d> newCameras_;
+  std::vector<cv::Vec2d> shiftPerPixel_;
+};
+
+}  // namespace alignd

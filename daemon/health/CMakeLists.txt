@@ -1,0 +1,1 @@
+# health socket, sd_notify

@@ -1,0 +1,5 @@
+# Replay of recorded flights: video files and image sequences.
+add_library(alignd_driver_replay STATIC replay_source.cpp)
+add_library(alignd::driver_replay ALIAS alignd_driver_replay)
+target_link_libraries(alignd_driver_replay PUBLIC alignd::core opencv_core opencv_imgcodecs opencv_videoio)
+alignd_set_warnings(alignd_driver_replay)

@@ -1,0 +1,1 @@
+# systemd unit, sysusers and tmpfiles entries (see issue: service).

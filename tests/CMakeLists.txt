@@ -1,0 +1,29 @@
+# Test suite. Labels:
+#   unit         fast, no external processes
+#   integration  real processes, sockets, files (alignd replay, fake cameras)
+#   threads      touches threads: also run in the ThreadSanitizer build
+#   soak         long-running (short form in the test command)
+# Benchmarks live in tests/bench and are never registered with ctest.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# alignd_add_gtest(<name> SOURCES ... LIBS ... LABELS ...)
+function(alignd_add_gtest name)
+  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE
+    ALIGND_SOURCE_DIR="${PROJECT_SOURCE_DIR}" ALIGND_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  alignd_set_warnings(${name})
+  if(NOT ARG_TIMEOUT)
+    set(ARG_TIMEOUT 300)
+  endif()
+  gtest_discover_tests(${name} PROPERTIES LABELS "${ARG_LABELS}" TIMEOUT ${ARG_TIMEOUT}
+                       DISCOVERY_TIMEOUT 60)
+endfunction()
+
+add_subdirectory(unit)
+add_subdirectory(integration)
+if(ALIGND_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()

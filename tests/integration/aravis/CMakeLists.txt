@@ -1,0 +1,1 @@
+# aravis integration tests

@@ -1,0 +1,1 @@
+# health integration tests

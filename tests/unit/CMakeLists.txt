@@ -1,0 +1,7 @@
+add_subdirectory(core)
+add_subdirectory(align)
+add_subdirectory(remap)
+add_subdirectory(storage)
+add_subdirectory(drivers)
+add_subdirectory(health)
+add_subdirectory(pipeline)
