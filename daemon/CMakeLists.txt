@@ -16,6 +16,13 @@ target_include_directories(alignd_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(alignd_core PUBLIC opencv_core moodycamel::readerwriterqueue Threads::Threads)
 alignd_set_warnings(alignd_core)
 
+# Checked YAML reading for the daemon config and the drivers' sections.
+add_library(alignd_yaml STATIC core/yaml_reader.cpp)
+add_library(alignd::yaml ALIAS alignd_yaml)
+target_include_directories(alignd_yaml PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(alignd_yaml PUBLIC yaml-cpp)
+alignd_set_warnings(alignd_yaml)
+
 add_subdirectory(remap)
 add_subdirectory(align)
 add_subdirectory(storage)

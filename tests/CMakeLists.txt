@@ -22,6 +22,7 @@ function(alignd_add_gtest name)
                        DISCOVERY_TIMEOUT 60)
 endfunction()
 
+add_subdirectory(support)
 add_subdirectory(unit)
 add_subdirectory(integration)
 if(ALIGND_BUILD_BENCHMARKS)

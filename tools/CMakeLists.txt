@@ -3,3 +3,5 @@
 add_subdirectory(simulate)
 add_subdirectory(eval)
 add_subdirectory(alignctl)
+add_subdirectory(calibrate)
+add_subdirectory(compare)

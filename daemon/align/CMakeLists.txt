@@ -4,5 +4,13 @@ add_library(alignd_align STATIC
   fused_map.cpp
   rig_aligner.cpp)
 add_library(alignd::align ALIAS alignd_align)
-target_link_libraries(alignd_align PUBLIC alignd::core opencv_core opencv_imgproc opencv_calib3d)
+target_link_libraries(alignd_align PUBLIC alignd::core alignd::remap opencv_core opencv_imgproc opencv_calib3d)
 alignd_set_warnings(alignd_align)
+
+# Disparity tracking and per-frame quality: measured from aligned images.
+add_library(alignd_tracking STATIC
+  disparity_tracker.cpp
+  quality.cpp)
+add_library(alignd::tracking ALIAS alignd_tracking)
+target_link_libraries(alignd_tracking PUBLIC alignd::core opencv_core opencv_imgproc)
+alignd_set_warnings(alignd_tracking)

@@ -11,7 +11,7 @@ namespace alignd {
 
 // Intrinsics of one camera in OpenCV's pinhole + distortion model.
 struct CameraIntrinsics {
-  cv::Matx33d K = cv::Matx33d::eye();  // camera matrix (fx 0 cx; 0 fy cy; 0 0 1)
+  cv::Matx33d K = cv::Matx33d::eye();        // camera matrix (fx 0 cx; 0 fy cy; 0 0 1)
   cv::Mat D = cv::Mat::zeros(1, 5, CV_64F);  // 1xN CV_64F, N in {4,5,8,12,14}
 };
 
@@ -37,14 +37,21 @@ struct RigCalibration {
 };
 
 // Loads and validates a calibration. Errors name the file, the field and the
-// reason, e.g. "cal.yml: field 'R': not a rotation (det = -1.000)".
+// reason, e.g. "calibration 'cal.yml': field 'M2': expected a 3x3 matrix, got 3x2".
+// Never throws: unreadable, truncated or missing files are errors too.
+// R may be a 3x3 matrix or a 3x1 Rodrigues vector; T 3x1 or 1x3; D 1xN or Nx1.
 Result<RigCalibration> loadCalibration(const std::string& path);
 // The two-file form of OpenCV's stereo_calib sample.
 Result<RigCalibration> loadCalibration(const std::string& intrinsicsPath,
                                        const std::string& extrinsicsPath);
-// Checks shapes, finiteness, positive focal lengths, rotations, image size.
+// Checks shapes, finiteness, positive focal lengths, principal points within
+// a quarter of the image size of the image, rotations (orthonormal to 1e-4,
+// det +1), a non-zero baseline between cameras 0 and 1, and the image size.
+// Errors name fields as saveCalibration writes them.
 Status validateCalibration(const RigCalibration& calibration);
-// Writes the one-file form (M1 D1 M2 D2 R T image_width image_height ...).
+// Writes the one-file form (image_width image_height M1 D1 M2 D2 R T, then
+// M3 D3 R_13 T_13 ...), YAML or XML by the extension, through a temporary file
+// renamed into place. Refuses a calibration that validateCalibration rejects.
 Status saveCalibration(const RigCalibration& calibration, const std::string& path);
 
 }  // namespace alignd

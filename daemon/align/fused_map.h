@@ -2,7 +2,12 @@
 
 #include <opencv2/core.hpp>
 
+#include <memory>
+#include <string_view>
+
 #include "daemon/align/calibration.h"
+#include "daemon/core/status.h"
+#include "daemon/remap/remapper.h"
 
 namespace alignd {
 
@@ -11,33 +16,57 @@ namespace alignd {
 //
 // The shift is applied by moving the principal point of the camera's new
 // projection before the map is built, so it costs nothing on the hot path.
+// The map is OpenCV's fixed-point form (CV_16SC2 integer source position +
+// CV_16UC1 index into the 32x32 bilinear weight table), which remaps about
+// twice as fast as float maps and is half their size.
 //
 // Thread safety: immutable after build(); apply() may be called from any
-// thread (it only reads the map). The map owns its matrices.
+// thread at the same time (it only reads the map). The map owns its matrices;
+// moving it is cheap (cv::Mat headers), copying shares the data.
 class FusedRectifyMap {
  public:
   FusedRectifyMap() = default;
 
   // rectRotation: rotation from the camera's frame into the common rectified
   // frame. newCamera: the projection of the rectified (and shifted) view.
+  // sourceSize: the camera's image size (empty: the same as outputSize).
+  // Returns an empty map if OpenCV rejects the input (validated calibrations
+  // do not fail).
   static FusedRectifyMap build(const CameraIntrinsics& intrinsics, const cv::Matx33d& rectRotation,
-                               const cv::Matx33d& newCamera, cv::Size outputSize);
+                               const cv::Matx33d& newCamera, cv::Size outputSize,
+                               cv::Size sourceSize = {});
 
-  // dst must be pre-sized (outputSize(), same type as src): the hot path does
-  // one cv::remap (INTER_LINEAR, BORDER_CONSTANT 0) and never allocates dst.
-  void apply(const cv::Mat& src, cv::Mat& dst) const;
+  // The hot path: exactly one cv::remap (INTER_LINEAR, BORDER_CONSTANT 0).
+  // src must be sourceSize(); dst must be pre-sized to outputSize() with src's
+  // type and must not be src. dst is never (re)allocated: a mismatch is a
+  // programming error, asserted in debug builds; release builds leave dst
+  // untouched and return false. No exceptions, no allocation.
+  bool apply(const cv::Mat& src, cv::Mat& dst) const;
 
-  const cv::Mat& xy() const { return xy_; }          // CV_16SC2 integer source coordinates
+  const cv::Mat& xy() const { return xy_; }              // CV_16SC2 integer source coordinates
   const cv::Mat& fraction() const { return fraction_; }  // CV_16UC1 interpolation table index
   cv::Size outputSize() const { return xy_.size(); }
-  // Where every output pixel samples inside the source image (no border).
+  cv::Size sourceSize() const { return sourceSize_; }
+  // The largest axis-aligned rectangle of output pixels whose source position
+  // (at the map's 1/32 pixel resolution) lies inside [0, w-1] x [0, h-1] of
+  // the source, so that nothing in it is border fill.
   cv::Rect validRect() const { return valid_; }
   bool empty() const { return xy_.empty(); }
+
+  // Makes apply() run the remapper called `name` ("opencv" or "fast", see
+  // daemon/remap/remapper.h; the same result either way) for images of
+  // `pixelType` (CV_8UC1 or CV_16UC1) instead of calling cv::remap itself.
+  // Off the frame path ("fast" derives its compact map here, tens of ms per
+  // megapixel); call it before the map is handed to the align thread.
+  Status useRemapper(std::string_view name, int pixelType);
+  const Remapper* remapper() const { return remapper_.get(); }  // nullptr: cv::remap
 
  private:
   cv::Mat xy_;
   cv::Mat fraction_;
+  cv::Size sourceSize_;
   cv::Rect valid_;
+  std::shared_ptr<const Remapper> remapper_;  // immutable; copies of the map share it
 };
 
 }  // namespace alignd

@@ -32,7 +32,14 @@ struct RectifyOptions {
 // further camera is rotated into the same frame. "Disparity" is the horizontal
 // shift, in rectified pixels, between camera 0 and camera 1 for the ground;
 // camera i is shifted by the matching vector f·b_i/Z (b_i its baseline in the
-// rectified frame), so one scalar aligns the whole rig.
+// rectified frame), so one scalar aligns the whole rig. A positive disparity
+// is ground at a finite distance; 0 is ground at infinity. A camera whose
+// centre lies off the rectified x-y plane (b_i.z != 0) also gets its focal
+// length scaled by (Z - b_i.z)/Z, which is exact for flat ground at Z.
+//
+// At disparity 0 every camera's rectified view has the calibration's image
+// size and one common new camera matrix (focal length and principal point of
+// stereoRectify's P1); the maps read sources of that size too.
 //
 // Thread safety: immutable after create(); buildMaps() may run on any thread
 // (the map builder runs off the frame path).
@@ -42,10 +49,12 @@ class RigAligner {
                                    const RectifyOptions& options = {});
 
   // Builds all cameras' maps for the given disparity (a few tens of ms).
+  // nullptr if disparityPx is not finite (or OpenCV fails, which a validated
+  // calibration does not make it do).
   std::unique_ptr<MapSet> buildMaps(double disparityPx) const;
 
   // d = f·B/Z: disparity of flat ground at `altitudeM` (same unit as T) below
-  // the rig, along the rectified optical axis.
+  // the rig, along the rectified optical axis. Caller passes Z > 0 (d > 0).
   double disparityForAltitude(double altitudeM) const;
   double altitudeForDisparity(double disparityPx) const;
 
@@ -58,8 +67,15 @@ class RigAligner {
   const cv::Matx33d& rectRotation(int i) const { return rectRotations_[i]; }
   // New camera matrix of camera i at disparity 0.
   const cv::Matx33d& newCamera(int i) const { return newCameras_[i]; }
-  // Principal point shift of camera i per pixel of disparity (camera 0: zero).
+  // Principal point shift of camera i per pixel of disparity (camera 0: zero):
+  // its baseline's in-plane components in the rectified frame over |b_1|, so
+  // camera 1's is (+-1, 0) (or (0, +-1) for a vertical pair).
   const cv::Vec2d& shiftPerPixel(int i) const { return shiftPerPixel_[i]; }
+  // Change of camera i's rectified focal length per pixel of disparity
+  // (-b_i.z/|b_1|): a camera off the reference plane sees the ground at a
+  // slightly different depth, hence at a slightly different scale. Zero for
+  // cameras 0 and 1.
+  double focalPerPixel(int i) const { return focalPerPixel_[i]; }
 
  private:
   RigCalibration calibration_;
@@ -69,6 +85,7 @@ class RigAligner {
   std::vector<cv::Matx33d> rectRotations_;
   std::vector<cv::Matx33d> newCameras_;
   std::vector<cv::Vec2d> shiftPerPixel_;
+  std::vector<double> focalPerPixel_;
 };
 
 }  // namespace alignd

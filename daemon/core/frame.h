@@ -21,8 +21,8 @@ const char* toString(FrameStatus status);
 
 // Everything known about one captured image, filled by the source.
 struct FrameInfo {
-  int camera = 0;                   // index in the rig; 0 is the reference
-  std::uint64_t sequence = 0;       // device frame id, else the source's own count
+  int camera = 0;                      // index in the rig; 0 is the reference
+  std::uint64_t sequence = 0;          // device frame id, else the source's own count
   std::int64_t deviceTimestampNs = 0;  // the device's clock (its own epoch)
   std::int64_t hostMonotonicNs = 0;    // CLOCK_MONOTONIC when the host received it
   std::int64_t hostRealtimeNs = 0;     // CLOCK_REALTIME when the host received it

@@ -26,7 +26,7 @@ struct FrameSet {
   std::array<Frame*, kMaxCameras> frames{};  // raw (pairing -> align) or aligned (align -> write)
   double disparityPx = 0.0;
   DisparitySource disparitySource = DisparitySource::kFixed;
-  std::int64_t alignNs = 0;           // time spent in the remaps of this set
+  std::int64_t alignNs = 0;             // time spent in the remaps of this set
   std::int64_t firstCaptureMonoNs = 0;  // earliest host receive time, for latency
 };
 

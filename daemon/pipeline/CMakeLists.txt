@@ -1,1 +1,13 @@
+# The pipeline stages and their threads: capture hand-off, pairing, align, write.
+# Pairing and the latency window depend on the frame types only.
+add_library(alignd_pairing STATIC
+  frame_pairer.cpp
+  latency_window.cpp)
+add_library(alignd::pairing ALIAS alignd_pairing)
+target_link_libraries(alignd_pairing PUBLIC alignd::core)
+alignd_set_warnings(alignd_pairing)
 
+add_library(alignd_pipeline STATIC pipeline.cpp)
+add_library(alignd::pipeline ALIAS alignd_pipeline)
+target_link_libraries(alignd_pipeline PUBLIC alignd::pairing alignd::align alignd::storage spdlog::spdlog)
+alignd_set_warnings(alignd_pipeline)

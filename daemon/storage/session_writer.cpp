@@ -1,0 +1,1036 @@
+#include "daemon/storage/session_writer.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <sys/statvfs.h>
+#include <tiffio.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <ctime>
+#include <fstream>
+#include <sstream>
+#include <string_view>
+#include <system_error>
+#include <utility>
+
+#include <spdlog/spdlog.h>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/core/clock.h"
+
+namespace alignd {
+
+namespace fs = std::filesystem;
+
+const char* toString(ImageFormat format) {
+  switch (format) {
+    case ImageFormat::kPgm:
+      return "pgm";
+    case ImageFormat::kTiff:
+      return "tiff";
+    case ImageFormat::kPng:
+      return "png";
+  }
+  return "unknown";
+}
+
+Result<ImageFormat> parseImageFormat(const std::string& text) {
+  if (text == "pgm") return ImageFormat::kPgm;
+  if (text == "tiff" || text == "tif") return ImageFormat::kTiff;
+  if (text == "png") return ImageFormat::kPng;
+  return Status::error("image format '" + text + "' is not one of pgm, tiff, png");
+}
+
+const char* toString(TiffCodec codec) {
+  switch (codec) {
+    case TiffCodec::kNone:
+      return "none";
+    case TiffCodec::kDeflate:
+      return "deflate";
+    case TiffCodec::kZstd:
+      return "zstd";
+  }
+  return "unknown";
+}
+
+Result<TiffCodec> parseTiffCodec(const std::string& text) {
+  if (text == "none") return TiffCodec::kNone;
+  if (text == "deflate") return TiffCodec::kDeflate;
+  if (text == "zstd") return TiffCodec::kZstd;
+  return Status::error("TIFF compression '" + text + "' is not one of none, deflate, zstd");
+}
+
+const char* toString(FsyncPolicy policy) {
+  switch (policy) {
+    case FsyncPolicy::kNone:
+      return "none";
+    case FsyncPolicy::kIndex:
+      return "index";
+    case FsyncPolicy::kEveryFrame:
+      return "every_frame";
+  }
+  return "unknown";
+}
+
+Result<FsyncPolicy> parseFsyncPolicy(const std::string& text) {
+  if (text == "none") return FsyncPolicy::kNone;
+  if (text == "index") return FsyncPolicy::kIndex;
+  if (text == "every_frame") return FsyncPolicy::kEveryFrame;
+  return Status::error("fsync policy '" + text + "' is not one of none, index, every_frame");
+}
+
+const char* toString(StorageState state) {
+  switch (state) {
+    case StorageState::kWriting:
+      return "writing";
+    case StorageState::kFull:
+      return "storage_full";
+    case StorageState::kError:
+      return "error";
+    case StorageState::kClosed:
+      return "closed";
+  }
+  return "unknown";
+}
+
+namespace {
+
+const char* extensionOf(ImageFormat format) {
+  switch (format) {
+    case ImageFormat::kPgm:
+      return "pgm";
+    case ImageFormat::kTiff:
+      return "tif";
+    case ImageFormat::kPng:
+      return "png";
+  }
+  return "bin";
+}
+
+// "No space left on device (ENOSPC)": the text for a person, the name for grep.
+std::string errnoText(int err) {
+  const char* name = strerrorname_np(err);
+  return std::string(std::strerror(err)) + " (" + (name != nullptr ? name : "?") + ")";
+}
+
+// Writes all of [data, data + size) to fd; 0 or the errno.
+int writeAll(int fd, const void* data, std::size_t size) {
+  const auto* p = static_cast<const std::uint8_t*>(data);
+  while (size > 0) {
+    const ssize_t n = ::write(fd, p, size);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      return errno;
+    }
+    if (n == 0) return EIO;
+    p += n;
+    size -= static_cast<std::size_t>(n);
+  }
+  return 0;
+}
+
+// A growing in-memory file for libtiff's client I/O: libtiff seeks back to patch
+// offsets, so it needs a seekable target. The buffer is kept across frames; it
+// grows only when a larger image comes.
+struct TiffMemory {
+  std::vector<std::uint8_t>* buffer = nullptr;
+  std::size_t size = 0;  // bytes of the file so far
+  std::size_t pos = 0;
+};
+
+tmsize_t tiffRead(thandle_t h, void* dst, tmsize_t n) {
+  auto* m = static_cast<TiffMemory*>(h);
+  const std::size_t avail = m->pos < m->size ? m->size - m->pos : 0;
+  const std::size_t k = std::min(avail, static_cast<std::size_t>(n));
+  std::memcpy(dst, m->buffer->data() + m->pos, k);
+  m->pos += k;
+  return static_cast<tmsize_t>(k);
+}
+
+tmsize_t tiffWrite(thandle_t h, void* src, tmsize_t n) {
+  auto* m = static_cast<TiffMemory*>(h);
+  const std::size_t end = m->pos + static_cast<std::size_t>(n);
+  if (end > m->buffer->size()) m->buffer->resize(end + end / 4);
+  std::memcpy(m->buffer->data() + m->pos, src, static_cast<std::size_t>(n));
+  m->pos = end;
+  m->size = std::max(m->size, end);
+  return n;
+}
+
+toff_t tiffSeek(thandle_t h, toff_t off, int whence) {
+  auto* m = static_cast<TiffMemory*>(h);
+  std::size_t base = 0;
+  if (whence == SEEK_CUR) base = m->pos;
+  if (whence == SEEK_END) base = m->size;
+  const std::size_t target = base + static_cast<std::size_t>(off);
+  if (target > m->buffer->size()) m->buffer->resize(target);
+  if (target > m->size) {
+    std::memset(m->buffer->data() + m->size, 0, target - m->size);
+    m->size = target;
+  }
+  m->pos = target;
+  return static_cast<toff_t>(target);
+}
+
+int tiffClose(thandle_t) {
+  return 0;
+}
+toff_t tiffSize(thandle_t h) {
+  return static_cast<toff_t>(static_cast<TiffMemory*>(h)->size);
+}
+int tiffMap(thandle_t, void**, toff_t*) {
+  return 0;
+}
+void tiffUnmap(thandle_t, void*, toff_t) {}
+
+// Encodes a mono 8/16-bit image as a one-strip baseline TIFF into `buffer`
+// (compressed with `codec` at `level`, with horizontal differencing); returns
+// its size, 0 on failure. libtiff's predictor alters the data it is given, so a
+// compressed image goes through `staging`: the borrowed frame stays untouched.
+std::size_t encodeTiff(const cv::Mat& image, TiffCodec codec, int level,
+                       std::vector<std::uint8_t>& buffer, std::vector<std::uint8_t>& staging) {
+  const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
+  const std::size_t dataBytes = rowBytes * static_cast<std::size_t>(image.rows);
+  std::uint8_t* data = const_cast<std::uint8_t*>(image.ptr<std::uint8_t>(0));
+  if (codec != TiffCodec::kNone || !image.isContinuous()) {
+    if (staging.size() < dataBytes) staging.resize(dataBytes);
+    for (int y = 0; y < image.rows; ++y) {
+      std::memcpy(staging.data() + rowBytes * static_cast<std::size_t>(y), image.ptr(y), rowBytes);
+    }
+    data = staging.data();
+  }
+  TiffMemory mem{&buffer, 0, 0};
+  // "m": no memory mapping (we have no file to map).
+  TIFF* tif = TIFFClientOpen("frame", "wm", &mem, tiffRead, tiffWrite, tiffSeek, tiffClose,
+                             tiffSize, tiffMap, tiffUnmap);
+  if (tif == nullptr) return 0;
+  const int bits = image.depth() == CV_16U ? 16 : 8;
+  TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, static_cast<std::uint32_t>(image.cols));
+  TIFFSetField(tif, TIFFTAG_IMAGELENGTH, static_cast<std::uint32_t>(image.rows));
+  TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, bits);
+  TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, 1);
+  TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
+  TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
+  TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, static_cast<std::uint32_t>(image.rows));
+  bool ok = true;
+  switch (codec) {
+    case TiffCodec::kNone:
+      ok = TIFFSetField(tif, TIFFTAG_COMPRESSION, COMPRESSION_NONE) == 1;
+      break;
+    case TiffCodec::kDeflate:
+      ok = TIFFSetField(tif, TIFFTAG_COMPRESSION, COMPRESSION_ADOBE_DEFLATE) == 1 &&
+           TIFFSetField(tif, TIFFTAG_ZIPQUALITY, level) == 1;
+      break;
+    case TiffCodec::kZstd:
+      ok = TIFFSetField(tif, TIFFTAG_COMPRESSION, COMPRESSION_ZSTD) == 1 &&
+           TIFFSetField(tif, TIFFTAG_ZSTD_LEVEL, level) == 1;
+      break;
+  }
+  if (ok && codec != TiffCodec::kNone) {
+    ok = TIFFSetField(tif, TIFFTAG_PREDICTOR, PREDICTOR_HORIZONTAL) == 1;
+  }
+  ok = ok && TIFFWriteEncodedStrip(tif, 0, data, static_cast<tmsize_t>(dataBytes)) >= 0;
+  ok = ok && TIFFFlush(tif) == 1;
+  TIFFClose(tif);
+  return ok ? mem.size : 0;
+}
+
+std::string utcStamp() {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y%m%dT%H%M%SZ", &tm);
+  return buf;
+}
+
+// Appends `v` to [*p, end); false when it does not fit.
+template <typename T>
+bool appendNumber(char*& p, char* end, T v) {
+  const auto r = std::to_chars(p, end, v);
+  if (r.ec != std::errc()) return false;
+  p = r.ptr;
+  return true;
+}
+
+bool appendFixed(char*& p, char* end, double v, int precision) {
+  const auto r = std::to_chars(p, end, v, std::chars_format::fixed, precision);
+  if (r.ec != std::errc()) return false;
+  p = r.ptr;
+  return true;
+}
+
+bool appendText(char*& p, char* end, const char* s) {
+  const std::size_t n = std::strlen(s);
+  if (static_cast<std::size_t>(end - p) < n) return false;
+  std::memcpy(p, s, n);
+  p += n;
+  return true;
+}
+
+bool appendChar(char*& p, char* end, char c) {
+  if (p == end) return false;
+  *p++ = c;
+  return true;
+}
+
+}  // namespace
+
+namespace {
+
+bool isSpaceError(int err) {
+  return err == ENOSPC || err == EDQUOT;
+}
+
+// What a file takes on disk, roughly: whole 4 KiB blocks.
+std::uint64_t onDisk(std::uint64_t bytes) {
+  return (bytes + 4095) / 4096 * 4096;
+}
+
+std::string mib(std::uint64_t bytes) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.1f MiB", static_cast<double>(bytes) / (1024.0 * 1024.0));
+  return buf;
+}
+
+// A file of the set being written, remembered so that a failure can remove it.
+struct PlacedFile {
+  int dirFd = -1;
+  char name[48] = {};
+};
+
+}  // namespace
+
+// Everything the writer keeps open and preallocated between sets.
+struct SessionWriter::Impl {
+  StorageOptions options;
+  const char* ext = "pgm";
+  int dirFd = -1;
+  std::array<int, kMaxCameras> camFd{};
+  int previewFd = -1;
+  int indexFd = -1;
+  off_t indexSize = 0;     // bytes of complete rows: a failed append is cut back to it
+  bool indexTorn = false;  // a cut-back failed: retry it before the next append
+  bool previewWritten = false;
+  std::array<PlacedFile, kMaxCameras> placed{};
+  int placedCount = 0;
+  std::uint64_t setBytes = 0;  // bytes of the set being written
+
+  // Free space: measured at most every freeCheckIntervalMs, estimated between.
+  std::int64_t lastFreeCheckNs = 0;
+  bool freeChecked = false;
+  std::uint64_t freeAtCheck = 0;
+  std::uint64_t writtenSinceCheck = 0;  // on-disk estimate since the last check
+  std::uint64_t largestSetBytes = 0;
+  std::uint64_t notStoredWhileFull = 0;  // for the resume log line
+
+  std::int64_t lastCommitNs = 0;  // kIndex: the last syncfs()
+
+  std::vector<std::uint8_t> staging;  // 16-bit PGM byte swap, TIFF predictor, strides
+  std::vector<std::uint8_t> tiffBuffer;
+  std::vector<uchar> encoded;  // PNG
+  std::vector<uchar> previewEncoded;
+  std::vector<char> row;
+
+  Impl() { camFd.fill(-1); }
+  ~Impl() {
+    for (int fd : camFd) {
+      if (fd >= 0) ::close(fd);
+    }
+    if (previewFd >= 0) ::close(previewFd);
+    if (indexFd >= 0) ::close(indexFd);
+    if (dirFd >= 0) ::close(dirFd);
+  }
+
+  // kIndex: commits what is written when storing stops, so that rows appended
+  // before a storage_full do not wait for the next append to become durable.
+  void commitOnStop(std::uint64_t& syncs) {
+    if (options.fsync != FsyncPolicy::kIndex) return;
+    ++syncs;
+    (void)::syncfs(dirFd);  // best effort: the next commit or close() reports errors
+    lastCommitNs = monotonicNs();
+  }
+
+  std::uint64_t freeEstimate() const {
+    return freeAtCheck > writtenSinceCheck ? freeAtCheck - writtenSinceCheck : 0;
+  }
+
+  // Removes what the set being written put under final names.
+  void rollback() {
+    for (int k = placedCount - 1; k >= 0; --k) {
+      ::unlinkat(placed[static_cast<std::size_t>(k)].dirFd,
+                 placed[static_cast<std::size_t>(k)].name, 0);
+    }
+    placedCount = 0;
+  }
+
+  // Writes the buffers to dirFd/tmpName and renames it to dirFd/finalName; on
+  // failure the temporary is removed and the errno returned. `remember` puts the
+  // file on the list rollback() removes.
+  int placeFile(int fd0, const char* finalName, const char* tmpName, const void* const* parts,
+                const std::size_t* sizes, int nParts, bool remember, std::uint64_t& syncs) {
+    const int fd = ::openat(fd0, tmpName, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (fd < 0) return errno;
+    int err = 0;
+    std::uint64_t bytes = 0;
+    for (int k = 0; k < nParts && err == 0; ++k) {
+      err = writeAll(fd, parts[k], sizes[k]);
+      bytes += sizes[k];
+    }
+    if (err == 0 && options.fsync == FsyncPolicy::kEveryFrame) {
+      ++syncs;
+      if (::fdatasync(fd) != 0) err = errno;
+    }
+    if (::close(fd) != 0 && err == 0) err = errno;
+    if (err == 0 && ::renameat(fd0, tmpName, fd0, finalName) != 0) err = errno;
+    if (err != 0) {
+      ::unlinkat(fd0, tmpName, 0);
+      return err;
+    }
+    if (remember) {
+      PlacedFile& p = placed[static_cast<std::size_t>(placedCount++)];
+      p.dirFd = fd0;
+      std::snprintf(p.name, sizeof p.name, "%s", finalName);
+    }
+    setBytes += bytes;
+    writtenSinceCheck += onDisk(bytes);
+    return 0;
+  }
+};
+
+Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions& options) {
+  if (options.cameras < 1 || options.cameras > kMaxCameras) {
+    return Status::error("storage: cameras must be 1.." + std::to_string(kMaxCameras) + ", not " +
+                         std::to_string(options.cameras));
+  }
+  if (options.pngLevel < 0 || options.pngLevel > 9) {
+    return Status::error("storage: png_level must be 0..9, not " +
+                         std::to_string(options.pngLevel));
+  }
+  if (options.format == ImageFormat::kTiff && options.tiffCodec != TiffCodec::kNone) {
+    const int maxLevel = options.tiffCodec == TiffCodec::kDeflate ? 9 : 19;
+    if (options.tiffLevel < 1 || options.tiffLevel > maxLevel) {
+      return Status::error("storage: tiff_level must be 1.." + std::to_string(maxLevel) + " for " +
+                           toString(options.tiffCodec) + ", not " +
+                           std::to_string(options.tiffLevel));
+    }
+    const uint16_t scheme = options.tiffCodec == TiffCodec::kDeflate
+                                ? static_cast<uint16_t>(COMPRESSION_ADOBE_DEFLATE)
+                                : static_cast<uint16_t>(COMPRESSION_ZSTD);
+    if (TIFFIsCODECConfigured(scheme) != 1) {
+      return Status::error(std::string("storage: tiff_compression '") +
+                           toString(options.tiffCodec) + "': this libtiff is built without it");
+    }
+  }
+  if (options.previewEvery < 0) {
+    return Status::error("storage: preview_every must be >= 0, not " +
+                         std::to_string(options.previewEvery));
+  }
+  if (options.previewEvery > 0 && options.cameras < 2) {
+    return Status::error("storage: preview_every needs at least 2 cameras (it overlays two)");
+  }
+  if (options.freeCheckIntervalMs < 0) {
+    return Status::error("storage: free_check_ms must be >= 0, not " +
+                         std::to_string(options.freeCheckIntervalMs));
+  }
+  if (options.fsyncIntervalMs < 0) {
+    return Status::error("storage: fsync_interval_ms must be >= 0, not " +
+                         std::to_string(options.fsyncIntervalMs));
+  }
+  if (options.root.empty()) return Status::error("storage: no root directory given");
+
+  std::error_code ec;
+  fs::create_directories(options.root, ec);
+  if (ec) {
+    return Status::error("storage root '" + options.root.string() +
+                         "': cannot create: " + errnoText(ec.value()));
+  }
+
+  // A new directory per session: mkdir() fails with EEXIST rather than reuse one.
+  const std::string stamp = utcStamp();
+  fs::path dir;
+  for (int n = 1;; ++n) {
+    dir = options.root / (n == 1 ? stamp : stamp + "-" + std::to_string(n));
+    if (::mkdir(dir.c_str(), 0755) == 0) break;
+    const int err = errno;
+    if (err != EEXIST || n >= 10000) {
+      return Status::error("storage: cannot create the session directory '" + dir.string() +
+                           "': " + errnoText(err));
+    }
+  }
+
+  std::unique_ptr<SessionWriter> w(new SessionWriter());
+  w->impl_ = std::make_unique<Impl>();
+  w->dir_ = dir;
+  Impl& im = *w->impl_;
+  im.options = options;
+  im.ext = extensionOf(options.format);
+
+  auto fail = [&](const fs::path& p, int err) {
+    return Status::error("storage: cannot create '" + p.string() + "': " + errnoText(err));
+  };
+  im.dirFd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (im.dirFd < 0) {
+    const int err = errno;
+    return fail(dir, err);
+  }
+  auto makeSubdir = [&](const std::string& name, int& fd) -> int {
+    if (::mkdirat(im.dirFd, name.c_str(), 0755) != 0) return errno;
+    fd = ::openat(im.dirFd, name.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    return fd < 0 ? errno : 0;
+  };
+  for (int i = 0; i < options.cameras; ++i) {
+    const std::string name = "cam" + std::to_string(i);
+    if (int err = makeSubdir(name, im.camFd[static_cast<std::size_t>(i)]); err != 0) {
+      return fail(dir / name, err);
+    }
+  }
+  if (options.previewEvery > 0) {
+    if (int err = makeSubdir("previews", im.previewFd); err != 0) {
+      return fail(dir / "previews", err);
+    }
+  }
+
+  std::string header = "seq";
+  for (int i = 0; i < options.cameras; ++i) header += ",t_cam" + std::to_string(i) + "_ns";
+  header += ",disparity_px,disparity_source,align_ms,ssim";
+  for (int i = 0; i < options.cameras; ++i) header += ",file_cam" + std::to_string(i);
+  header += '\n';
+  im.indexFd =
+      ::openat(im.dirFd, "index.csv", O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC, 0644);
+  if (im.indexFd < 0) {
+    const int err = errno;
+    return fail(dir / "index.csv", err);
+  }
+  if (int err = writeAll(im.indexFd, header.data(), header.size()); err != 0) {
+    return Status::error("storage: cannot write '" + (dir / "index.csv").string() +
+                         "': " + errnoText(err));
+  }
+  im.indexSize = static_cast<off_t>(header.size());
+
+  // The session itself survives a power cut: its entry in the root, its
+  // subdirectories and the index header.
+  if (options.fsync != FsyncPolicy::kNone) {
+    int err = 0;
+    if (::fdatasync(im.indexFd) != 0 || ::fsync(im.dirFd) != 0) err = errno;
+    const int rootFd = ::open(options.root.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (err == 0 && (rootFd < 0 || ::fsync(rootFd) != 0)) err = errno;
+    if (rootFd >= 0) ::close(rootFd);
+    w->counters_.syncs += 3;
+    if (err != 0) {
+      return Status::error("storage: cannot sync the new session '" + dir.string() +
+                           "': " + errnoText(err));
+    }
+  }
+
+  // Room for the longest row: seq and timestamps (20 digits each), numbers, names.
+  im.row.resize(static_cast<std::size_t>(128 + options.cameras * (24 + 48) + 64));
+  im.encoded.reserve(4u << 20);
+  const std::int64_t now = monotonicNs();
+  im.lastCommitNs = now;
+  w->refreshFreeSpace(now, true);
+  if (options.minFreeBytes > 0 && im.freeAtCheck < options.minFreeBytes) {
+    w->state_ = StorageState::kFull;
+    ++w->counters_.fullEvents;
+    w->lastError_ = "storage: " + mib(im.freeAtCheck) + " free on '" + options.root.string() +
+                    "', below storage.min_free_mb (" + mib(options.minFreeBytes) + ")";
+    spdlog::warn("{}: not storing sets until space is freed", w->lastError_);
+  }
+  return w;
+}
+
+SessionWriter::~SessionWriter() {
+  (void)close();
+}
+
+Status SessionWriter::close() {
+  if (!impl_ || state_ == StorageState::kClosed) return Status::ok();
+  Impl& im = *impl_;
+  state_ = StorageState::kClosed;
+  Status result = Status::ok();
+  const std::string index = (dir_ / "index.csv").string();
+  auto failed = [&](const std::string& what, int err) {
+    if (result.isOk()) result = Status::error("storage: " + what + ": " + errnoText(err));
+  };
+  if (im.indexTorn && ::ftruncate(im.indexFd, im.indexSize) != 0) {
+    const int err = errno;
+    failed("cannot cut the torn row off '" + index + "'", err);
+  }
+  // Durable on close under every policy: files, directory entries, index.
+  ++counters_.syncs;
+  if (::syncfs(im.dirFd) != 0) {
+    const int err = errno;
+    failed("cannot flush '" + dir_.string() + "'", err);
+  }
+  if (::close(im.indexFd) != 0) {
+    const int err = errno;
+    failed("cannot close '" + index + "'", err);
+  }
+  im.indexFd = -1;
+  if (!result) lastError_ = result.message();
+  return result;
+}
+
+bool SessionWriter::refreshFreeSpace(std::int64_t nowNs, bool force) {
+  Impl& im = *impl_;
+  if (!force && im.freeChecked &&
+      nowNs - im.lastFreeCheckNs < im.options.freeCheckIntervalMs * 1'000'000) {
+    return false;
+  }
+  im.freeChecked = true;
+  im.lastFreeCheckNs = nowNs;
+  ++counters_.freeSpaceChecks;
+  struct statvfs st {};
+  if (::fstatvfs(im.dirFd, &st) != 0) return false;  // keep the estimate
+  // f_bavail: what an unprivileged writer may use; the blocks reserved for root
+  // stay for the rest of the system.
+  im.freeAtCheck = static_cast<std::uint64_t>(st.f_bavail) * st.f_frsize;
+  im.writtenSinceCheck = 0;
+  counters_.freeBytes = im.freeAtCheck;
+  return true;
+}
+
+Status SessionWriter::fail(const FrameSet& set, int err, std::string what) {
+  Impl& im = *impl_;
+  im.rollback();
+  ++counters_.writeErrors;
+  ++counters_.setsNotStored;
+  lastError_ = "storage: set " + std::to_string(set.seq) + ": " + what + ": " + errnoText(err);
+  if (isSpaceError(err)) {
+    // Known full: no statvfs() needed to say so, the next due check measures.
+    im.freeAtCheck = 0;
+    im.writtenSinceCheck = 0;
+    counters_.freeBytes = 0;
+    if (state_ != StorageState::kFull) {
+      state_ = StorageState::kFull;
+      im.commitOnStop(counters_.syncs);
+      ++counters_.fullEvents;
+      im.notStoredWhileFull = 1;
+      spdlog::warn("{}; storage_full: not storing sets until space is freed", lastError_);
+    }
+  } else if (state_ == StorageState::kWriting) {
+    // (kFull stays kFull: only a free-space check ends it.)
+    spdlog::error("{}", lastError_);
+    state_ = StorageState::kError;
+  }
+  return Status::error(lastError_);
+}
+
+Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim) {
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
+  if (state_ == StorageState::kClosed) {
+    ++counters_.setsNotStored;
+    return Status::error("storage: write() after close() of '" + dir_.string() + "'");
+  }
+  if (set.cameras != opt.cameras) {
+    return fail(
+        set, EINVAL,
+        std::to_string(set.cameras) + " cameras, the session has " + std::to_string(opt.cameras));
+  }
+  std::uint64_t rawBytes = 0;
+  for (int i = 0; i < opt.cameras; ++i) {
+    const Frame* f = set.frames[static_cast<std::size_t>(i)];
+    if (f == nullptr || f->image.empty() ||
+        (f->image.type() != CV_8UC1 && f->image.type() != CV_16UC1)) {
+      return fail(set, EINVAL,
+                  "camera " + std::to_string(i) + ": no image, or not 8-bit or 16-bit mono");
+    }
+    rawBytes += onDisk(f->image.total() * f->image.elemSize());
+  }
+
+  // Space: measured at most every freeCheckIntervalMs, estimated in between.
+  const std::int64_t now = monotonicNs();
+  const std::uint64_t setEstimate = std::max(im.largestSetBytes, rawBytes);
+  refreshFreeSpace(now, false);
+  if (state_ == StorageState::kFull) {
+    if (im.freeEstimate() < opt.minFreeBytes + 2 * setEstimate) {
+      ++counters_.setsNotStored;
+      ++im.notStoredWhileFull;
+      return Status::error("storage full: set " + std::to_string(set.seq) + " not stored (" +
+                           lastError_ + ")");
+    }
+    spdlog::info("storage: {} free on '{}' again, writing resumes ({} sets not stored)",
+                 mib(im.freeEstimate()), opt.root.string(), im.notStoredWhileFull);
+    state_ = StorageState::kWriting;
+  } else if (opt.minFreeBytes > 0 && im.freeEstimate() < opt.minFreeBytes + setEstimate) {
+    state_ = StorageState::kFull;
+    im.commitOnStop(counters_.syncs);
+    ++counters_.fullEvents;
+    ++counters_.setsNotStored;
+    im.notStoredWhileFull = 1;
+    lastError_ = "storage: " + mib(im.freeEstimate()) + " free on '" + opt.root.string() +
+                 "', a set would take it below storage.min_free_mb (" + mib(opt.minFreeBytes) + ")";
+    spdlog::warn("{}; storage_full: not storing sets until space is freed", lastError_);
+    return Status::error("storage full: set " + std::to_string(set.seq) + " not stored (" +
+                         lastError_ + ")");
+  }
+
+  const auto seq = static_cast<unsigned long long>(set.seq);
+  im.placedCount = 0;
+  im.setBytes = 0;
+
+  char names[kMaxCameras][24];
+  for (int i = 0; i < opt.cameras; ++i) {
+    const cv::Mat& img = set.frames[static_cast<std::size_t>(i)]->image;
+    char tmpName[256];  // sized so GCC can prove no truncation
+    std::snprintf(names[i], sizeof names[i], "%06llu.%s", seq, im.ext);
+    std::snprintf(tmpName, sizeof tmpName, ".%s.tmp", names[i]);
+    auto where = [&] {
+      return "'" + (dir_ / ("cam" + std::to_string(i)) / names[i]).string() + "'";
+    };
+
+    const void* parts[2] = {};
+    std::size_t sizes[2] = {};
+    int nParts = 0;
+    char pgmHeader[48];
+    const bool wide = img.depth() == CV_16U;
+    const std::size_t dataBytes = img.total() * img.elemSize();
+    switch (opt.format) {
+      case ImageFormat::kPgm: {
+        const int h = std::snprintf(pgmHeader, sizeof pgmHeader, "P5\n%d %d\n%d\n", img.cols,
+                                    img.rows, wide ? 65535 : 255);
+        parts[0] = pgmHeader;
+        sizes[0] = static_cast<std::size_t>(h);
+        if (!wide && img.isContinuous()) {
+          parts[1] = img.data;  // straight from the frame memory
+        } else {
+          // PGM stores 16-bit samples big-endian (most significant byte first).
+          if (im.staging.size() < dataBytes) im.staging.resize(dataBytes);
+          std::uint8_t* out = im.staging.data();
+          const std::size_t rowBytes = static_cast<std::size_t>(img.cols) * img.elemSize();
+          for (int y = 0; y < img.rows; ++y, out += rowBytes) {
+            if (wide) {
+              const auto* src = img.ptr<std::uint16_t>(y);
+              for (int x = 0; x < img.cols; ++x) {
+                out[2 * x] = static_cast<std::uint8_t>(src[x] >> 8);
+                out[2 * x + 1] = static_cast<std::uint8_t>(src[x] & 0xFF);
+              }
+            } else {
+              std::memcpy(out, img.ptr(y), rowBytes);
+            }
+          }
+          parts[1] = im.staging.data();
+        }
+        sizes[1] = dataBytes;
+        nParts = 2;
+        break;
+      }
+      case ImageFormat::kTiff: {
+        const std::size_t n =
+            encodeTiff(img, opt.tiffCodec, opt.tiffLevel, im.tiffBuffer, im.staging);
+        if (n == 0) return fail(set, EIO, "cannot encode TIFF " + where());
+        parts[0] = im.tiffBuffer.data();
+        sizes[0] = n;
+        nParts = 1;
+        break;
+      }
+      case ImageFormat::kPng: {
+        if (!cv::imencode(".png", img, im.encoded, {cv::IMWRITE_PNG_COMPRESSION, opt.pngLevel})) {
+          return fail(set, EIO, "cannot encode PNG " + where());
+        }
+        parts[0] = im.encoded.data();
+        sizes[0] = im.encoded.size();
+        nParts = 1;
+        break;
+      }
+    }
+    if (int err = im.placeFile(im.camFd[static_cast<std::size_t>(i)], names[i], tmpName, parts,
+                               sizes, nParts, true, counters_.syncs);
+        err != 0) {
+      return fail(set, err, "cannot write " + where());
+    }
+  }
+
+  // kEveryFrame: the renames are durable before the row that names them.
+  if (opt.fsync == FsyncPolicy::kEveryFrame) {
+    for (int i = 0; i < opt.cameras; ++i) {
+      ++counters_.syncs;
+      if (::fsync(im.camFd[static_cast<std::size_t>(i)]) != 0) {
+        const int err = errno;
+        return fail(set, err,
+                    "cannot sync '" + (dir_ / ("cam" + std::to_string(i))).string() + "'");
+      }
+    }
+  }
+
+  // The index row, formatted into the preallocated buffer, appended in one write.
+  char* p = im.row.data();
+  char* const end = p + im.row.size();
+  bool fits = appendNumber(p, end, set.seq);
+  for (int i = 0; i < opt.cameras; ++i) {
+    fits = fits && appendChar(p, end, ',') &&
+           appendNumber(p, end, set.frames[static_cast<std::size_t>(i)]->info.timestampNs);
+  }
+  fits = fits && appendChar(p, end, ',') && appendFixed(p, end, set.disparityPx, 4) &&
+         appendChar(p, end, ',') && appendText(p, end, toString(set.disparitySource)) &&
+         appendChar(p, end, ',') &&
+         appendFixed(p, end, static_cast<double>(set.alignNs) / 1e6, 3) && appendChar(p, end, ',');
+  if (fits && ssim.has_value() && std::isfinite(*ssim)) fits = appendFixed(p, end, *ssim, 4);
+  for (int i = 0; i < opt.cameras; ++i) {
+    char rel[256];
+    std::snprintf(rel, sizeof rel, "cam%d/%s", i, names[i]);
+    fits = fits && appendChar(p, end, ',') && appendText(p, end, rel);
+  }
+  fits = fits && appendChar(p, end, '\n');
+  if (!fits) return fail(set, EOVERFLOW, "index row too long");
+  auto indexPath = [&] { return "'" + (dir_ / "index.csv").string() + "'"; };
+  if (im.indexTorn) {
+    if (::ftruncate(im.indexFd, im.indexSize) != 0) {
+      const int err = errno;
+      return fail(set, err, "cannot cut the torn row off " + indexPath());
+    }
+    im.indexTorn = false;
+  }
+  const auto rowBytes = static_cast<std::size_t>(p - im.row.data());
+  const ssize_t n = ::write(im.indexFd, im.row.data(), rowBytes);
+  if (n != static_cast<ssize_t>(rowBytes)) {
+    const int err = n < 0 ? errno : ENOSPC;  // a short append: the device is full
+    // Cut a partial row off so that the next row does not start mid-line.
+    if (n > 0 && ::ftruncate(im.indexFd, im.indexSize) != 0) im.indexTorn = true;
+    return fail(set, err, "cannot append to " + indexPath());
+  }
+  im.indexSize += static_cast<off_t>(rowBytes);
+  im.setBytes += rowBytes;
+  im.writtenSinceCheck += rowBytes;
+  im.placedCount = 0;  // the set is stored: nothing to roll back from here on
+
+  ++counters_.setsWritten;
+  counters_.filesWritten += static_cast<std::uint64_t>(opt.cameras);
+  if (state_ == StorageState::kError) state_ = StorageState::kWriting;
+
+  // Durability of the row (the set stays stored if this fails: its files and row
+  // are in place, only the flush failed).
+  int syncErr = 0;
+  if (opt.fsync == FsyncPolicy::kEveryFrame) {
+    ++counters_.syncs;
+    if (::fdatasync(im.indexFd) != 0) syncErr = errno;
+  } else if (opt.fsync == FsyncPolicy::kIndex &&
+             now - im.lastCommitNs >= opt.fsyncIntervalMs * 1'000'000) {
+    ++counters_.syncs;
+    im.lastCommitNs = now;
+    if (::syncfs(im.dirFd) != 0) syncErr = errno;
+  }
+  if (syncErr != 0) {
+    ++counters_.writeErrors;
+    lastError_ = "storage: set " + std::to_string(set.seq) + ": cannot flush '" + dir_.string() +
+                 "': " + errnoText(syncErr);
+    spdlog::error("{}", lastError_);
+  }
+
+  // The preview is not named by the index: a failed one costs only itself.
+  if (opt.previewEvery > 0 &&
+      (!im.previewWritten || set.seq % static_cast<std::uint64_t>(opt.previewEvery) == 0)) {
+    cv::Mat ref = set.frames[0]->image;
+    cv::Mat other = set.frames[1]->image;
+    if (!opt.previewCrop.empty()) {
+      const cv::Rect crop = opt.previewCrop & cv::Rect(0, 0, ref.cols, ref.rows) &
+                            cv::Rect(0, 0, other.cols, other.rows);
+      if (!crop.empty()) {
+        ref = ref(crop);
+        other = other(crop);
+      }
+    }
+    const cv::Mat overlay = makeOverlay(ref, other);
+    char finalName[40];
+    char tmpName[48];
+    std::snprintf(finalName, sizeof finalName, "overlay_%06llu.png", seq);
+    std::snprintf(tmpName, sizeof tmpName, ".%s.tmp", finalName);
+    int err = 0;
+    if (overlay.empty() ||
+        !cv::imencode(".png", overlay, im.previewEncoded, {cv::IMWRITE_PNG_COMPRESSION, 1})) {
+      err = EINVAL;
+    } else {
+      const void* parts[1] = {im.previewEncoded.data()};
+      const std::size_t sizes[1] = {im.previewEncoded.size()};
+      err = im.placeFile(im.previewFd, finalName, tmpName, parts, sizes, 1, false, counters_.syncs);
+    }
+    if (err == 0) {
+      im.previewWritten = true;
+      ++counters_.previewsWritten;
+    } else {
+      ++counters_.writeErrors;
+      lastError_ = "storage: cannot write the preview '" +
+                   (dir_ / "previews" / finalName).string() + "': " + errnoText(err);
+      if (isSpaceError(err)) {
+        // The set is stored; the next one would not fit either.
+        im.freeAtCheck = 0;
+        im.writtenSinceCheck = 0;
+        state_ = StorageState::kFull;
+        im.commitOnStop(counters_.syncs);
+        ++counters_.fullEvents;
+        im.notStoredWhileFull = 0;
+        spdlog::warn("{}; storage_full: not storing sets until space is freed", lastError_);
+      }
+    }
+  }
+
+  counters_.bytesWritten += im.setBytes;
+  im.largestSetBytes = std::max(im.largestSetBytes, onDisk(im.setBytes));
+  return Status::ok();
+}
+
+Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
+  std::ifstream in(indexCsv, std::ios::binary);
+  if (!in) {
+    const int err = errno;
+    return Status::error("index '" + indexCsv.string() + "': cannot open: " + errnoText(err));
+  }
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string text = ss.str();
+
+  std::vector<std::string_view> lines;
+  bool lastComplete = true;
+  for (std::size_t from = 0; from < text.size();) {
+    const std::size_t nl = text.find('\n', from);
+    if (nl == std::string::npos) {
+      lines.emplace_back(text.data() + from, text.size() - from);
+      lastComplete = false;
+      break;
+    }
+    lines.emplace_back(text.data() + from, nl - from);
+    from = nl + 1;
+  }
+  auto split = [](std::string_view line) {
+    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    std::vector<std::string_view> f;
+    std::size_t from = 0;
+    for (;;) {
+      const std::size_t c = line.find(',', from);
+      f.push_back(line.substr(from, c == line.npos ? line.npos : c - from));
+      if (c == line.npos) break;
+      from = c + 1;
+    }
+    return f;
+  };
+  const std::string where = "index '" + indexCsv.string() + "'";
+  if (lines.empty() || (lines.size() == 1 && !lastComplete)) {
+    return Status::error(where + ": no header line");
+  }
+
+  const auto header = split(lines[0]);
+  int seqCol = -1, dispCol = -1, srcCol = -1, alignCol = -1, ssimCol = -1;
+  std::vector<int> tCols, fileCols;
+  for (int cam = 0;; ++cam) {
+    const std::string t = "t_cam" + std::to_string(cam) + "_ns";
+    const std::string f = "file_cam" + std::to_string(cam);
+    int tc = -1, fc = -1;
+    for (std::size_t k = 0; k < header.size(); ++k) {
+      if (header[k] == t) tc = static_cast<int>(k);
+      if (header[k] == f) fc = static_cast<int>(k);
+    }
+    if (tc < 0 && fc < 0) break;
+    if (tc < 0 || fc < 0) {
+      return Status::error(where + " line 1: camera " + std::to_string(cam) + " has " +
+                           (tc < 0 ? "no column '" + t + "'" : "no column '" + f + "'"));
+    }
+    tCols.push_back(tc);
+    fileCols.push_back(fc);
+  }
+  for (std::size_t k = 0; k < header.size(); ++k) {
+    if (header[k] == "seq") seqCol = static_cast<int>(k);
+    if (header[k] == "disparity_px") dispCol = static_cast<int>(k);
+    if (header[k] == "disparity_source") srcCol = static_cast<int>(k);
+    if (header[k] == "align_ms") alignCol = static_cast<int>(k);
+    if (header[k] == "ssim") ssimCol = static_cast<int>(k);
+  }
+  for (auto [col, name] :
+       {std::pair{seqCol, "seq"}, std::pair{dispCol, "disparity_px"},
+        std::pair{srcCol, "disparity_source"}, std::pair{alignCol, "align_ms"}}) {
+    if (col < 0) return Status::error(where + " line 1: no column '" + name + "'");
+  }
+  if (tCols.empty()) return Status::error(where + " line 1: no column 't_cam0_ns'");
+
+  std::vector<IndexRow> rows;
+  for (std::size_t li = 1; li < lines.size(); ++li) {
+    const bool isLast = li + 1 == lines.size();
+    if (isLast && !lastComplete) break;  // torn by a crash mid-append
+    if (lines[li].empty() || lines[li] == "\r") continue;
+    const auto f = split(lines[li]);
+    const std::string at = where + " line " + std::to_string(li + 1);
+    if (f.size() < header.size()) {
+      if (isLast) break;
+      return Status::error(at + ": " + std::to_string(f.size()) + " fields, the header has " +
+                           std::to_string(header.size()));
+    }
+    if (f.size() > header.size()) {
+      return Status::error(at + ": " + std::to_string(f.size()) + " fields, the header has " +
+                           std::to_string(header.size()));
+    }
+    auto bad = [&](int col) {
+      return Status::error(at + ": field '" + std::string(header[static_cast<std::size_t>(col)]) +
+                           "' value '" + std::string(f[static_cast<std::size_t>(col)]) +
+                           "' is not a number");
+    };
+    auto parse = [&](int col, auto& out) {
+      const std::string_view s = f[static_cast<std::size_t>(col)];
+      const auto r = std::from_chars(s.data(), s.data() + s.size(), out);
+      return !s.empty() && r.ec == std::errc() && r.ptr == s.data() + s.size();
+    };
+    IndexRow row;
+    if (!parse(seqCol, row.seq)) return bad(seqCol);
+    for (int c : tCols) {
+      std::int64_t t = 0;
+      if (!parse(c, t)) return bad(c);
+      row.timestampsNs.push_back(t);
+    }
+    if (!parse(dispCol, row.disparityPx)) return bad(dispCol);
+    if (!parse(alignCol, row.alignMs)) return bad(alignCol);
+    if (ssimCol >= 0 && !f[static_cast<std::size_t>(ssimCol)].empty()) {
+      double v = 0.0;
+      if (!parse(ssimCol, v)) return bad(ssimCol);
+      row.ssim = v;
+    }
+    row.disparitySource = std::string(f[static_cast<std::size_t>(srcCol)]);
+    for (int c : fileCols) row.files.emplace_back(f[static_cast<std::size_t>(c)]);
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+cv::Mat makeOverlay(const cv::Mat& reference, const cv::Mat& other) {
+  if (reference.empty() || other.empty() || reference.size() != other.size()) return {};
+  auto toMono = [](const cv::Mat& m) {
+    if (m.channels() == 1) return m;
+    cv::Mat g;
+    cv::cvtColor(m, g, m.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
+    return g;
+  };
+  const cv::Mat a = toMono(reference);
+  const cv::Mat b = toMono(other);
+  cv::Mat a8, b8;
+  if (a.depth() == CV_8U && b.depth() == CV_8U) {
+    a8 = a;
+    b8 = b;
+  } else {
+    // One scale for both, from their common maximum: 10- or 12-bit data in 16-bit
+    // words stays visible, and the two colours stay comparable.
+    double maxA = 0, maxB = 0;
+    cv::minMaxLoc(a, nullptr, &maxA);
+    cv::minMaxLoc(b, nullptr, &maxB);
+    auto scaleOf = [](const cv::Mat& m, double commonMax) {
+      if (m.depth() == CV_8U) return 1.0;
+      return commonMax > 0 ? 255.0 / commonMax : 0.0;
+    };
+    const double common =
+        std::max(a.depth() == CV_8U ? 0.0 : maxA, b.depth() == CV_8U ? 0.0 : maxB);
+    a.convertTo(a8, CV_8U, scaleOf(a, common));
+    b.convertTo(b8, CV_8U, scaleOf(b, common));
+  }
+  cv::Mat out;
+  const cv::Mat planes[3] = {b8, a8, b8};  // B, G, R: reference green, other magenta
+  cv::merge(planes, 3, out);
+  return out;
+}
+
+}  // namespace alignd

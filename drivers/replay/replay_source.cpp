@@ -1,0 +1,445 @@
+#include "drivers/replay/replay_source.h"
+
+#include <time.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <string_view>
+#include <system_error>
+#include <utility>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "daemon/core/clock.h"
+
+namespace alignd {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr double kDefaultFps = 5.0;
+
+bool isImageFile(const fs::path& p) {
+  const std::string name = p.filename().string();
+  if (name.empty() || name[0] == '.') return false;  // hidden and temporary files
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return ext == ".png" || ext == ".tif" || ext == ".tiff" || ext == ".pgm" || ext == ".ppm" ||
+         ext == ".pnm";
+}
+
+const char* depthName(int depth) {
+  switch (depth) {
+    case CV_8U:
+      return "8U";
+    case CV_8S:
+      return "8S";
+    case CV_16U:
+      return "16U";
+    case CV_16S:
+      return "16S";
+    case CV_32S:
+      return "32S";
+    case CV_32F:
+      return "32F";
+    case CV_64F:
+      return "64F";
+    default:
+      return "unknown";
+  }
+}
+
+std::string_view trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) {
+    s.remove_suffix(1);
+  }
+  return s;
+}
+
+std::vector<std::string_view> splitCsv(std::string_view line) {
+  std::vector<std::string_view> fields;
+  std::size_t from = 0;
+  for (;;) {
+    const std::size_t comma = line.find(',', from);
+    fields.push_back(
+        trim(line.substr(from, comma == std::string_view::npos ? line.npos : comma - from)));
+    if (comma == std::string_view::npos) break;
+    from = comma + 1;
+  }
+  return fields;
+}
+
+// Reads the `timestamp_ns` column of a timestamps CSV (header row first).
+Result<std::vector<std::int64_t>> readTimestampsCsv(const fs::path& path) {
+  std::ifstream in(path);
+  if (!in) {
+    return Status::error("timestamps '" + path.string() +
+                         "': cannot open: " + std::generic_category().message(errno));
+  }
+  std::string line;
+  int lineNo = 0;
+  int column = -1;
+  while (column < 0 && std::getline(in, line)) {
+    ++lineNo;
+    if (trim(line).empty()) continue;
+    const auto fields = splitCsv(line);
+    for (std::size_t i = 0; i < fields.size(); ++i) {
+      if (fields[i] == "timestamp_ns") column = static_cast<int>(i);
+    }
+    if (column < 0) {
+      return Status::error("timestamps '" + path.string() + "' line " + std::to_string(lineNo) +
+                           ": the header has no column 'timestamp_ns' (header: '" + line + "')");
+    }
+  }
+  if (column < 0) return Status::error("timestamps '" + path.string() + "': the file is empty");
+  std::vector<std::int64_t> out;
+  while (std::getline(in, line)) {
+    ++lineNo;
+    if (trim(line).empty()) continue;
+    const auto fields = splitCsv(line);
+    const std::string where =
+        "timestamps '" + path.string() + "' line " + std::to_string(lineNo) + ": ";
+    if (fields.size() <= static_cast<std::size_t>(column)) {
+      return Status::error(where + "no field 'timestamp_ns' (" + std::to_string(fields.size()) +
+                           " fields)");
+    }
+    const std::string_view f = fields[static_cast<std::size_t>(column)];
+    std::int64_t v = 0;
+    const auto [end, ec] = std::from_chars(f.data(), f.data() + f.size(), v);
+    if (ec != std::errc() || end != f.data() + f.size() || f.empty()) {
+      return Status::error(where + "timestamp_ns '" + std::string(f) +
+                           "' is not an integer number of nanoseconds");
+    }
+    if (!out.empty() && v < out.back()) {
+      return Status::error(where + "timestamp_ns " + std::to_string(v) +
+                           " is earlier than the previous row's " + std::to_string(out.back()));
+    }
+    out.push_back(v);
+  }
+  return out;
+}
+
+}  // namespace
+
+// Decoder state of one recording: either a video capture or a sorted file list.
+struct ReplaySource::Impl {
+  bool isVideo = false;
+  std::vector<fs::path> files;
+  cv::VideoCapture capture;
+  cv::Mat decoded;                       // the frame read ahead (as decoded: mono, BGR or BGRA)
+  bool firstPending = false;             // video: frame 0 was read by open() and sits in `decoded`
+  std::vector<std::int64_t> timestamps;  // empty: none recorded
+  fs::path timestampsFile;
+  std::int64_t epochNs = 0;
+  std::string label;  // "replay '<path>'" for messages
+};
+
+ReplaySource::ReplaySource(ReplayOptions options)
+    : options_(std::move(options)), impl_(std::make_unique<Impl>()) {}
+
+ReplaySource::~ReplaySource() {
+  stop();
+}
+
+std::string ReplaySource::name() const {
+  return "replay:" + options_.path;
+}
+
+SourceCounters ReplaySource::counters() const {
+  return {{"frames", framesRead_.load(std::memory_order_relaxed)},
+          {"dropped_no_buffer", droppedNoBuffer_.load(std::memory_order_relaxed)},
+          {"read_errors", readErrors_.load(std::memory_order_relaxed)}};
+}
+
+Status ReplaySource::open() {
+  if (state_ == State::kRunning) {
+    return Status::error("replay '" + options_.path + "': open() while running");
+  }
+  impl_ = std::make_unique<Impl>();
+  Impl& im = *impl_;
+  im.label = "replay '" + options_.path + "'";
+  if (options_.path.empty()) {
+    return Status::error("replay camera " + std::to_string(options_.camera) + ": no path given");
+  }
+  if (options_.rateFps < 0.0 || !std::isfinite(options_.rateFps)) {
+    return Status::error(im.label + ": rate_fps must be >= 0, not " +
+                         std::to_string(options_.rateFps));
+  }
+  const fs::path path(options_.path);
+  std::error_code ec;
+  const auto st = fs::status(path, ec);
+  if (ec || !fs::exists(st)) {
+    return Status::error(im.label + ": does not exist" + (ec ? " (" + ec.message() + ")" : ""));
+  }
+
+  double videoFps = 0.0;
+  fs::path defaultCsv;
+  std::string firstName;
+  if (fs::is_directory(st)) {
+    im.isVideo = false;
+    for (fs::directory_iterator it(path, ec), end; !ec && it != end; it.increment(ec)) {
+      if (it->is_regular_file(ec) && isImageFile(it->path())) im.files.push_back(it->path());
+    }
+    if (ec) return Status::error(im.label + ": cannot list the directory: " + ec.message());
+    if (im.files.empty()) {
+      return Status::error(
+          im.label + ": no image files (.png, .tif, .tiff, .pgm, .ppm, .pnm) in the directory");
+    }
+    // Byte-wise name order: predictable, locale-independent (zero-padded names sort right).
+    std::sort(im.files.begin(), im.files.end(), [](const fs::path& a, const fs::path& b) {
+      return a.filename().string() < b.filename().string();
+    });
+    frameCount_ = static_cast<std::int64_t>(im.files.size());
+    firstName = im.files[0].string();
+    im.decoded = cv::imread(firstName, cv::IMREAD_UNCHANGED);
+    defaultCsv = path / "timestamps.csv";
+  } else {
+    im.isVideo = true;
+    if (!im.capture.open(options_.path, cv::CAP_FFMPEG)) {
+      return Status::error(im.label +
+                           ": OpenCV's FFmpeg backend cannot open it (not a video, unsupported "
+                           "codec, or a truncated MP4 without its index)");
+    }
+    const double count = im.capture.get(cv::CAP_PROP_FRAME_COUNT);
+    frameCount_ = count >= 1.0 ? static_cast<std::int64_t>(std::llround(count)) : -1;
+    videoFps = im.capture.get(cv::CAP_PROP_FPS);
+    if (!std::isfinite(videoFps) || videoFps <= 0.0 || videoFps > 10000.0) videoFps = 0.0;
+    firstName = "frame 0";
+    if (!im.capture.read(im.decoded)) im.decoded.release();
+    im.firstPending = true;
+    defaultCsv = fs::path(options_.path + ".csv");
+  }
+
+  if (im.decoded.empty()) {
+    return Status::error(im.label + ": cannot read the first frame ('" + firstName +
+                         "'): not a readable image or corrupt");
+  }
+  const int depth = im.decoded.depth();
+  if (depth != CV_8U && depth != CV_16U) {
+    return Status::error(im.label + ": the first frame ('" + firstName + "') has depth " +
+                         depthName(depth) + "; only 8-bit and 16-bit images are supported");
+  }
+  const int ch = im.decoded.channels();
+  if (ch != 1 && ch != 3 && ch != 4) {
+    return Status::error(im.label + ": the first frame ('" + firstName + "') has " +
+                         std::to_string(ch) + " channels; 1, 3 or 4 are supported");
+  }
+  size_ = im.decoded.size();
+  type_ = CV_MAKETYPE(depth, 1);
+
+  // Timestamps: an explicit file must exist; the default one is optional.
+  fs::path csv;
+  if (!options_.timestampsPath.empty()) {
+    csv = options_.timestampsPath;
+    if (!fs::exists(csv, ec)) {
+      return Status::error(im.label + ": timestamps file '" + csv.string() + "' does not exist");
+    }
+  } else if (fs::exists(defaultCsv, ec)) {
+    csv = defaultCsv;
+  }
+  if (!csv.empty()) {
+    auto ts = readTimestampsCsv(csv);
+    if (!ts) return ts.status();
+    im.timestamps = std::move(ts).value();
+    im.timestampsFile = csv;
+    if (frameCount_ >= 0 && static_cast<std::int64_t>(im.timestamps.size()) < frameCount_) {
+      return Status::error(
+          "timestamps '" + csv.string() + "': " + std::to_string(im.timestamps.size()) +
+          " rows for " + std::to_string(frameCount_) + " frames of '" + options_.path +
+          "' (the rows end before line " + std::to_string(im.timestamps.size() + 2) + ")");
+    }
+    if (im.timestamps.empty()) {
+      return Status::error("timestamps '" + csv.string() + "': no rows after the header");
+    }
+  }
+
+  // Nominal period: an explicit rate wins, then the recorded timestamps, then
+  // the video's frame rate, then 5 FPS.
+  const std::size_t n =
+      frameCount_ >= 0
+          ? std::min<std::size_t>(im.timestamps.size(), static_cast<std::size_t>(frameCount_))
+          : im.timestamps.size();
+  if (options_.rateFps > 0.0) {
+    periodNs_ = std::llround(1e9 / options_.rateFps);
+  } else if (n >= 2 && im.timestamps[n - 1] > im.timestamps[0]) {
+    periodNs_ = (im.timestamps[n - 1] - im.timestamps[0]) / static_cast<std::int64_t>(n - 1);
+  } else if (videoFps > 0.0) {
+    periodNs_ = std::llround(1e9 / videoFps);
+  } else {
+    periodNs_ = std::llround(1e9 / kDefaultFps);
+  }
+  im.epochNs = options_.epochRealtimeNs != 0 ? options_.epochRealtimeNs : realtimeNs();
+  state_ = State::kOpened;
+  return Status::ok();
+}
+
+Status ReplaySource::start(FrameSink& sink) {
+  if (state_ != State::kOpened) {
+    return Status::error("replay '" + options_.path + "': start() needs a successful open() " +
+                         (state_ == State::kRunning ? "(already running)" : "first"));
+  }
+  stopRequested_.store(false, std::memory_order_relaxed);
+  thread_ = std::thread([this, s = &sink] { run(s); });
+  state_ = State::kRunning;
+  return Status::ok();
+}
+
+void ReplaySource::stop() {
+  if (state_ != State::kRunning) return;
+  stopRequested_.store(true, std::memory_order_release);
+  if (thread_.joinable()) thread_.join();
+  state_ = State::kStopped;
+}
+
+bool ReplaySource::sleepUntil(std::int64_t deadlineMonoNs) const {
+  for (;;) {
+    if (stopRequested_.load(std::memory_order_acquire)) return false;
+    const std::int64_t now = monotonicNs();
+    if (now >= deadlineMonoNs) return true;
+    // Absolute deadlines: oversleeping one frame does not shift the next. Waking
+    // every kStopPollNs bounds how long stop() waits.
+    const std::int64_t wake = std::min(deadlineMonoNs, now + kStopPollNs);
+    timespec ts{};
+    ts.tv_sec = static_cast<time_t>(wake / 1'000'000'000);
+    ts.tv_nsec = static_cast<long>(wake % 1'000'000'000);
+    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr);  // EINTR: loop again
+  }
+}
+
+void ReplaySource::run(FrameSink* sink) {
+  Impl& im = *impl_;
+  const std::int64_t startMono = monotonicNs();
+  const bool paceByTimestamps = options_.rateFps <= 0.0 && !im.timestamps.empty();
+  std::uint64_t delivered = 0;
+  auto endWith = [&](const std::string& reason, bool error) {
+    if (error) readErrors_.fetch_add(1, std::memory_order_relaxed);
+    sink->endOfStream(reason, error);
+  };
+  const std::string ofCount = frameCount_ >= 0 ? " of " + std::to_string(frameCount_) : "";
+
+  for (std::int64_t i = 0;; ++i) {
+    if (stopRequested_.load(std::memory_order_acquire)) return;
+
+    // 1. Read and decode frame i ahead of its delivery time.
+    std::string fileName;
+    bool haveFrame = false;
+    if (im.isVideo) {
+      fileName = "frame " + std::to_string(i);
+      if (im.firstPending) {
+        im.firstPending = false;
+        haveFrame = !im.decoded.empty();
+      } else {
+        haveFrame = im.capture.read(im.decoded) && !im.decoded.empty();
+      }
+      if (!haveFrame) {
+        if (frameCount_ < 0 || i >= frameCount_) {
+          endWith(im.label + ": end of recording after " + std::to_string(i) + " frames", false);
+        } else {
+          endWith(im.label + ": frame " + std::to_string(i) + ofCount +
+                      " unreadable (truncated video?)",
+                  true);
+        }
+        return;
+      }
+    } else {
+      if (i >= frameCount_) {
+        endWith(im.label + ": end of recording after " + std::to_string(i) + " frames", false);
+        return;
+      }
+      fileName = im.files[static_cast<std::size_t>(i)].string();
+      if (i > 0) im.decoded = cv::imread(fileName, cv::IMREAD_UNCHANGED);  // frame 0: from open()
+      if (im.decoded.empty()) {
+        endWith(im.label + ": frame " + std::to_string(i) + ofCount + " unreadable: '" + fileName +
+                    "' is missing, not an image or corrupt",
+                true);
+        return;
+      }
+    }
+    const int ch = im.decoded.channels();
+    if (im.decoded.size() != size_ || CV_MAKETYPE(im.decoded.depth(), 1) != type_ ||
+        (ch != 1 && ch != 3 && ch != 4)) {
+      endWith(im.label + ": frame " + std::to_string(i) + " ('" + fileName + "') is " +
+                  std::to_string(im.decoded.cols) + "x" + std::to_string(im.decoded.rows) + " " +
+                  depthName(im.decoded.depth()) + "x" + std::to_string(ch) +
+                  ", unlike the first frame (" + std::to_string(size_.width) + "x" +
+                  std::to_string(size_.height) + " " + depthName(CV_MAT_DEPTH(type_)) + ")",
+              true);
+      return;
+    }
+    std::int64_t timestamp = 0;
+    if (!im.timestamps.empty()) {
+      if (static_cast<std::size_t>(i) >= im.timestamps.size()) {
+        endWith("timestamps '" + im.timestampsFile.string() + "': no row for frame " +
+                    std::to_string(i) + " of '" + options_.path + "'",
+                true);
+        return;
+      }
+      timestamp = im.timestamps[static_cast<std::size_t>(i)];
+    } else {
+      timestamp = im.epochNs + i * periodNs_;
+    }
+
+    // 2. Wait for its time (recorded pace) or not at all (fast).
+    if (!options_.fast) {
+      const std::int64_t offset = paceByTimestamps ? timestamp - im.timestamps[0] : i * periodNs_;
+      if (!sleepUntil(startMono + offset)) return;
+    }
+
+    // 3. Hand it off in a pool frame.
+    Frame* f = sink->acquire();
+    if (f == nullptr) {
+      if (options_.fast) {
+        // A blocking sink gives nullptr only when the pipeline stops.
+        if (!stopRequested_.load(std::memory_order_acquire)) {
+          endWith(im.label + ": the pipeline stopped taking frames after " +
+                      std::to_string(delivered) + " frames",
+                  false);
+        }
+        return;
+      }
+      droppedNoBuffer_.fetch_add(1, std::memory_order_relaxed);
+      continue;
+    }
+    // The pool's memory is fixed: convert into it, never reassign the header.
+    if (f->image.size() != size_ || f->image.type() != type_ || f->image.empty()) {
+      sink->discard(f);
+      endWith(im.label + ": the sink's frame is " + std::to_string(f->image.cols) + "x" +
+                  std::to_string(f->image.rows) + " type " + std::to_string(f->image.type()) +
+                  ", the recording " + std::to_string(size_.width) + "x" +
+                  std::to_string(size_.height) + " type " + std::to_string(type_),
+              true);
+      return;
+    }
+    if (ch == 1) {
+      im.decoded.copyTo(f->image);
+    } else {
+      // Video frames arrive as BGR with B = G = R for mono recordings; the grey
+      // conversion weights sum to one, so it returns the luma exactly.
+      cv::cvtColor(im.decoded, f->image, ch == 3 ? cv::COLOR_BGR2GRAY : cv::COLOR_BGRA2GRAY);
+    }
+    f->info.camera = options_.camera;
+    f->info.sequence = static_cast<std::uint64_t>(i);
+    f->info.timestampNs = timestamp;
+    f->info.deviceTimestampNs = timestamp;
+    f->info.triggerId = -1;
+    f->info.status = FrameStatus::kOk;
+    f->info.hostMonotonicNs = monotonicNs();
+    f->info.hostRealtimeNs = realtimeNs();
+    framesRead_.fetch_add(1, std::memory_order_relaxed);
+    ++delivered;
+    sink->deliver(f);
+  }
+}
+
+}  // namespace alignd

@@ -14,7 +14,12 @@ namespace alignd {
 struct ReplayOptions {
   int camera = 0;
   // A video file that OpenCV's FFmpeg backend reads (FFV1/MKV, AVI, MP4), or a
-  // directory of images (PNG, TIFF, PGM; 8 or 16 bit mono), taken in name order.
+  // directory of images (PNG, TIFF, PGM/PPM; 8 or 16 bit; colour is converted to
+  // mono). Images are taken in byte-wise lexicographic order of their file names
+  // ("10.png" comes before "2.png"): name them with zero-padded numbers
+  // (000000.png, 000001.png, ...). Hidden files and other extensions are ignored.
+  // A video always yields 8-bit mono (OpenCV 4.6's FFmpeg backend decodes to 8-bit
+  // BGR; the luma is taken from it): keep 16-bit recordings as image directories.
   std::string path;
   // Optional per-frame timestamps: a CSV with a header row and a column
   // `timestamp_ns` (UTC nanoseconds), one row per frame. Empty: looks for
@@ -39,8 +44,19 @@ struct ReplayOptions {
 // depth differs from the first, ends the stream with error=true and a message
 // naming the file and the frame.
 //
-// Thread safety: as FrameSource. One capture thread reads, decodes into pool
-// frames and paces.
+// Pacing: the capture thread reads and decodes frame i ahead of time, sleeps on
+// CLOCK_MONOTONIC with absolute deadlines (no drift) until start + (t_i - t_0)
+// (recorded timestamps) or start + i * period, then takes a pool frame, converts
+// into it and delivers it. stop() is noticed within kStopPollNs even mid-sleep.
+// In fast mode nothing sleeps and the sink's acquire() provides backpressure.
+//
+// endOfStream() is called at most once: at the end of the recording (error
+// false), on a read error (true), or when a fast-mode sink stops handing out
+// frames while stop() was not called. After stop() the thread ends without it.
+//
+// Thread safety: as FrameSource (open/start/stop/name/frame* from the control
+// thread, counters() from any thread). The source owns its capture thread and
+// the decoder; the sink is borrowed from start() until stop() returns.
 class ReplaySource final : public FrameSource {
  public:
   explicit ReplaySource(ReplayOptions options);
@@ -57,11 +73,18 @@ class ReplaySource final : public FrameSource {
   SourceCounters counters() const override;
 
   // Number of frames in the recording when known (image count, video frame count).
+  // -1 when the video does not say.
   std::int64_t frameCount() const { return frameCount_; }
+
+  // The longest the capture thread sleeps between checks for stop().
+  static constexpr std::int64_t kStopPollNs = 5'000'000;
 
  private:
   struct Impl;
+  enum class State : std::uint8_t { kCreated, kOpened, kRunning, kStopped };
   void run(FrameSink* sink);
+  // Sleeps until `deadlineMonoNs`; false when stop() was requested meanwhile.
+  bool sleepUntil(std::int64_t deadlineMonoNs) const;
 
   ReplayOptions options_;
   std::unique_ptr<Impl> impl_;
@@ -69,6 +92,7 @@ class ReplaySource final : public FrameSource {
   int type_ = -1;
   std::int64_t periodNs_ = 0;
   std::int64_t frameCount_ = -1;
+  State state_ = State::kCreated;
   std::thread thread_;
   std::atomic<bool> stopRequested_{false};
   std::atomic<std::uint64_t> framesRead_{0};

@@ -1,4 +1,5 @@
 add_subdirectory(replay)
 add_subdirectory(aravis)
 add_subdirectory(health)
+add_subdirectory(storage)
 add_subdirectory(vm)

@@ -1,1 +1,8 @@
-# tests of remap
+# Remap kernels against cv::remap on the same fixed-point maps (every SIMD
+# target this CPU runs, through Highway's target mask), and behind
+# FusedRectifyMap::apply on the simulator's reference rig.
+find_package(hwy REQUIRED)
+alignd_add_gtest(test_remap
+  SOURCES remap_test.cpp
+  LIBS alignd::remap alignd::align alignd::sim opencv_calib3d hwy::hwy
+  LABELS "unit;threads")

@@ -1,0 +1,474 @@
+#include "daemon/align/disparity_tracker.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include <opencv2/imgproc.hpp>
+
+namespace alignd {
+
+namespace {
+
+constexpr int kRefinements = 2;  // resample-and-correlate passes after the first
+
+std::string num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
+// Median of values[0..n) (reorders them).
+double medianOf(std::vector<double>& values, int n) {
+  const auto mid = values.begin() + n / 2;
+  std::nth_element(values.begin(), mid, values.begin() + n);
+  double m = *mid;
+  if (n % 2 == 0) m = 0.5 * (m + *std::max_element(values.begin(), mid));
+  return m;
+}
+
+// The 8 taps (offsets -3..4) that interpolate a signal at fraction f in
+// [0, 1) past a sample: Lanczos-4, normalised to unit sum.
+void lanczos4(double f, float* taps) {
+  double w[8];
+  double sum = 0.0;
+  for (int i = 0; i < 8; ++i) {
+    const double x = (i - 3) - f;
+    if (std::abs(x) < 1e-9) {
+      w[i] = 1.0;
+    } else {
+      const double px = CV_PI * x;
+      w[i] = std::abs(x) < 4.0 ? 4.0 * std::sin(px) * std::sin(px / 4.0) / (px * px) : 0.0;
+    }
+    sum += w[i];
+  }
+  for (int i = 0; i < 8; ++i) taps[i] = static_cast<float>(w[i] / sum);
+}
+
+}  // namespace
+
+Status validateTrackerOptions(const TrackerOptions& o) {
+  auto bad = [](const char* key, const std::string& why) {
+    return Status::error(std::string("tracker: field '") + key + "': " + why);
+  };
+  if (o.everyNFrames < 1) return bad("every_n_frames", "must be >= 1, got " + num(o.everyNFrames));
+  if (o.downscale != 1 && o.downscale != 2 && o.downscale != 4) {
+    return bad("downscale", "must be 1, 2 or 4, got " + num(o.downscale));
+  }
+  if (!(o.band > 0.0 && o.band <= 1.0)) return bad("band", "must be in (0, 1], got " + num(o.band));
+  if (o.tileSize < 16 || o.tileSize > 256 || (o.tileSize & (o.tileSize - 1)) != 0) {
+    return bad("tile_size", "must be a power of two in [16, 256], got " + num(o.tileSize));
+  }
+  if (!(o.minConfidence >= 0.0 && o.minConfidence < 1.0)) {
+    return bad("min_confidence", "must be in [0, 1), got " + num(o.minConfidence));
+  }
+  if (!(o.minPeakRatio >= 0.0) || !std::isfinite(o.minPeakRatio)) {
+    return bad("min_peak_ratio", "must be >= 0, got " + num(o.minPeakRatio));
+  }
+  if (!(o.minTexture >= 0.0) || !std::isfinite(o.minTexture)) {
+    return bad("min_texture", "must be >= 0, got " + num(o.minTexture));
+  }
+  if (o.minTiles < 1) return bad("min_tiles", "must be >= 1, got " + num(o.minTiles));
+  if (!(o.groundClusterPx > 0.0) || !std::isfinite(o.groundClusterPx)) {
+    return bad("ground_cluster_px", "must be > 0, got " + num(o.groundClusterPx));
+  }
+  if (o.window < 1 || o.window > 101) {
+    return bad("window", "must be in [1, 101], got " + num(o.window));
+  }
+  if (!(o.hampelK > 0.0) || !std::isfinite(o.hampelK)) {
+    return bad("hampel_k", "must be > 0, got " + num(o.hampelK));
+  }
+  if (!(o.maxRatePxPerS > 0.0)) {
+    return bad("max_rate_px_per_s", "must be > 0, got " + num(o.maxRatePxPerS));
+  }
+  if (!(o.thresholdPx >= 0.0) || !std::isfinite(o.thresholdPx)) {
+    return bad("threshold_px", "must be >= 0, got " + num(o.thresholdPx));
+  }
+  return Status::ok();
+}
+
+// --- DisparityFilter --------------------------------------------------------
+
+DisparityFilter::DisparityFilter(int window, double hampelK, double maxRatePxPerS)
+    : ring_(static_cast<std::size_t>(std::max(window, 1))),
+      scratch_(ring_.size()),
+      hampelK_(hampelK),
+      maxRate_(maxRatePxPerS) {}
+
+void DisparityFilter::reset() {
+  count_ = 0;
+  next_ = 0;
+  ready_ = false;
+  value_ = 0.0;
+  lastNs_ = 0;
+}
+
+double DisparityFilter::median(int count) {
+  std::copy(ring_.begin(), ring_.begin() + count, scratch_.begin());
+  return medianOf(scratch_, count);
+}
+
+bool DisparityFilter::push(double d, std::int64_t timestampNs) {
+  if (!std::isfinite(d)) return false;
+  const int capacity = static_cast<int>(ring_.size());
+  ring_[static_cast<std::size_t>(next_)] = d;
+  next_ = (next_ + 1) % capacity;
+  count_ = std::min(count_ + 1, capacity);
+
+  const double m = median(count_);
+  for (int i = 0; i < count_; ++i) {
+    scratch_[static_cast<std::size_t>(i)] = std::abs(ring_[static_cast<std::size_t>(i)] - m);
+  }
+  const double sigma = 1.4826 * medianOf(scratch_, count_);
+  // A floor on the spread: a window of near-identical values (MAD ~ 0) would
+  // otherwise call every new value an outlier.
+  const double limit = hampelK_ * std::max(sigma, 0.02);
+  const bool inlier = std::abs(d - m) <= limit;
+  const double target = inlier ? d : m;
+
+  if (!ready_) {
+    if (count_ < std::min(3, capacity)) {
+      lastNs_ = timestampNs;
+      return inlier;
+    }
+    ready_ = true;
+    value_ = m;
+    lastNs_ = timestampNs;
+    return inlier;
+  }
+  const double dt = timestampNs > lastNs_ ? static_cast<double>(timestampNs - lastNs_) * 1e-9 : 0.0;
+  lastNs_ = std::max(lastNs_, timestampNs);
+  const double step = maxRate_ * dt;
+  value_ += std::clamp(target - value_, -step, step);
+  return inlier;
+}
+
+// --- DisparityTracker -------------------------------------------------------
+
+Result<DisparityTracker> DisparityTracker::create(const TrackerOptions& options, cv::Size imageSize,
+                                                  int imageType, cv::Vec2d shiftPerPixel,
+                                                  double initialDisparityPx) {
+  if (Status s = validateTrackerOptions(options); !s) return s;
+  if (imageType != CV_8UC1 && imageType != CV_16UC1) {
+    return Status::error("disparity tracker: images must be 8- or 16-bit single channel");
+  }
+  const int k = options.downscale;
+  const int margin = options.tileSize / 4;
+  if (imageSize.width / k < options.tileSize + 2 * margin ||
+      imageSize.height / k < options.tileSize + 2 * margin) {
+    return Status::error("disparity tracker: image " + std::to_string(imageSize.width) + "x" +
+                         std::to_string(imageSize.height) + " too small for tile_size " +
+                         std::to_string(options.tileSize) + " at downscale " + std::to_string(k));
+  }
+  if (!(cv::norm(shiftPerPixel) > 1e-9)) {
+    return Status::error("disparity tracker: camera has no baseline to the reference");
+  }
+  if (!std::isfinite(initialDisparityPx)) {
+    return Status::error("disparity tracker: initial disparity is not finite");
+  }
+  return DisparityTracker(options, imageSize, imageType, shiftPerPixel, initialDisparityPx);
+}
+
+DisparityTracker::DisparityTracker(const TrackerOptions& options, cv::Size imageSize, int imageType,
+                                   cv::Vec2d shiftPerPixel, double initialDisparityPx)
+    : options_(options),
+      imageSize_(imageSize),
+      imageType_(imageType),
+      direction_(shiftPerPixel / cv::norm(shiftPerPixel)),
+      perPixel_(cv::norm(shiftPerPixel)),
+      filter_(options.window, options.hampelK, options.maxRatePxPerS),
+      requested_(initialDisparityPx) {
+  const int k = options.downscale;
+  const int t = options.tileSize;
+  const cv::Size small(imageSize.width / k, imageSize.height / k);
+  fullRef_.create(imageSize, CV_32F);
+  fullOther_.create(imageSize, CV_32F);
+  if (k == 4) {
+    halfRef_.create(imageSize.height / 2, imageSize.width / 2, CV_32F);
+    halfOther_.create(imageSize.height / 2, imageSize.width / 2, CV_32F);
+  }
+  bandRef_.create(small, CV_32F);
+  bandOther_.create(small, CV_32F);
+  cv::createHanningWindow(hann_, cv::Size(t, t), CV_32F);
+  tileA_.create(t, t, CV_32F);
+  tileB_.create(t, t, CV_32F);
+  shiftedBig_.create(t + t / 2, t + t / 2, CV_32F);
+  kernelX_.create(1, 8, CV_32F);
+  kernelY_.create(1, 8, CV_32F);
+  specA_.create(t, t, CV_32FC2);
+  specB_.create(t, t, CV_32FC2);
+  cross_.create(t, t, CV_32FC2);
+  corr_.create(t, t, CV_32F);
+  const int margin = t / 4;
+  const std::size_t maxTiles = static_cast<std::size_t>(((small.width - 2 * margin) / t) *
+                                                        ((small.height - 2 * margin) / t));
+  values_.resize(maxTiles);
+  scratch_.resize(maxTiles);
+  energies_.resize(maxTiles);
+  centres_.resize(maxTiles);
+}
+
+void DisparityTracker::reset(double disparityPx) {
+  filter_.reset();
+  requested_ = disparityPx;
+}
+
+// Phase correlation of two tiles: the shift s with b(x) ~ a(x - s), from the
+// peak of the inverse transform of the whitened cross-power spectrum, located
+// to sub-pixel by the 3x3 centroid around it. *energy: the correlation mass in
+// that 3x3 (1 for a perfect match); *peakRatio: the peak's height over the
+// standard deviation of the surface outside the 5x5 around it (about 4-5 for
+// unrelated tiles, tens for a match).
+cv::Point2d DisparityTracker::phaseCorrelate(const cv::Mat& a, const cv::Mat& b, double* energy,
+                                             double* peakRatio) {
+  const cv::Scalar ma = cv::mean(a);
+  const cv::Scalar mb = cv::mean(b);
+  cv::subtract(a, ma, tileA_);
+  cv::multiply(tileA_, hann_, tileA_);
+  cv::subtract(b, mb, tileB_);
+  cv::multiply(tileB_, hann_, tileB_);
+  cv::dft(tileA_, specA_, cv::DFT_COMPLEX_OUTPUT);
+  cv::dft(tileB_, specB_, cv::DFT_COMPLEX_OUTPUT);
+  cv::mulSpectrums(specB_, specA_, cross_, 0, true);  // B · conj(A)
+  for (int y = 0; y < cross_.rows; ++y) {
+    auto* p = cross_.ptr<cv::Vec2f>(y);
+    for (int x = 0; x < cross_.cols; ++x) {
+      const float m = std::sqrt(p[x][0] * p[x][0] + p[x][1] * p[x][1]);
+      p[x] = m > 1e-12f ? p[x] / m : cv::Vec2f(0.0f, 0.0f);
+    }
+  }
+  cv::dft(cross_, corr_, cv::DFT_INVERSE | cv::DFT_SCALE | cv::DFT_REAL_OUTPUT);
+  cv::Point peak;
+  double peakValue = 0.0;
+  cv::minMaxLoc(corr_, nullptr, &peakValue, nullptr, &peak);
+  const int n = corr_.cols;
+  double side = 0.0, side2 = 0.0;
+  int sideCount = 0;
+  for (int y = 0; y < n; ++y) {
+    const int dy = std::min((y - peak.y + n) % n, (peak.y - y + n) % n);
+    const float* row = corr_.ptr<float>(y);
+    for (int x = 0; x < n; ++x) {
+      const int dx = std::min((x - peak.x + n) % n, (peak.x - x + n) % n);
+      if (dx <= 2 && dy <= 2) continue;
+      side += row[x];
+      side2 += static_cast<double>(row[x]) * row[x];
+      ++sideCount;
+    }
+  }
+  const double sideMean = side / sideCount;
+  const double sideSd = std::sqrt(std::max(side2 / sideCount - sideMean * sideMean, 1e-18));
+  *peakRatio = (peakValue - sideMean) / sideSd;
+  double sum = 0.0, sx = 0.0, sy = 0.0;
+  for (int dy = -1; dy <= 1; ++dy) {
+    const int yy = (peak.y + dy + n) % n;
+    for (int dx = -1; dx <= 1; ++dx) {
+      const int xx = (peak.x + dx + n) % n;
+      const double v = std::max(0.0f, corr_.at<float>(yy, xx));
+      sum += v;
+      sx += v * dx;
+      sy += v * dy;
+    }
+  }
+  *energy = sum;
+  double px = peak.x > n / 2 ? peak.x - n : peak.x;
+  double py = peak.y > n / 2 ? peak.y - n : peak.y;
+  if (sum > 0.0) {
+    px += sx / sum;
+    py += sy / sum;
+  }
+  return {px, py};
+}
+
+bool DisparityTracker::correlate(const cv::Mat& ref, const cv::Mat& other, cv::Point tl,
+                                 cv::Point2d* shift, double* energy) {
+  const int t = options_.tileSize;
+  const int margin = t / 4;
+  const cv::Rect tile(tl, cv::Size(t, t));
+  const cv::Mat a = ref(tile);
+  const cv::Mat b = other(tile);
+  cv::Scalar mean, sdA, sdB;
+  cv::meanStdDev(a, mean, sdA);
+  cv::meanStdDev(b, mean, sdB);
+  if (sdA[0] < options_.minTexture || sdB[0] < options_.minTexture) return false;
+
+  double ratio = 0.0;
+  cv::Point2d s = phaseCorrelate(a, b, energy, &ratio);
+  const int side = t + 2 * margin;
+  const cv::Mat source = other(cv::Rect(tl.x - margin, tl.y - margin, side, side));
+  for (int pass = 0; pass < kRefinements; ++pass) {
+    if (std::abs(s.x) > margin - 5 || std::abs(s.y) > margin - 5) break;
+    // shifted(x) = other(x + s): what `other` looks like with the shift
+    // undone, by a separable Lanczos-4 filter for the fractional part and an
+    // integer offset of the window for the rest.
+    const double ix = std::floor(s.x);
+    const double iy = std::floor(s.y);
+    lanczos4(s.x - ix, kernelX_.ptr<float>());
+    lanczos4(s.y - iy, kernelY_.ptr<float>());
+    cv::sepFilter2D(source, shiftedBig_, CV_32F, kernelX_, kernelY_, cv::Point(3, 3), 0.0,
+                    cv::BORDER_REPLICATE);
+    const cv::Mat shifted =
+        shiftedBig_(cv::Rect(margin + static_cast<int>(ix), margin + static_cast<int>(iy), t, t));
+    s += phaseCorrelate(a, shifted, energy, &ratio);
+  }
+  *shift = s;
+  return *energy >= options_.minConfidence && ratio >= options_.minPeakRatio;
+}
+
+DisparityMeasurement DisparityTracker::measure(const cv::Mat& reference, const cv::Mat& other,
+                                               cv::Rect overlap, double disparityInUsePx) {
+  DisparityMeasurement out;
+  if (reference.size() != imageSize_ || other.size() != imageSize_ ||
+      reference.type() != imageType_ || other.type() != imageType_ ||
+      !std::isfinite(disparityInUsePx)) {
+    return out;
+  }
+  const int k = options_.downscale;
+  const int t = options_.tileSize;
+  const int margin = t / 4;
+  overlap &= cv::Rect(cv::Point(0, 0), imageSize_);
+  const int bandRows = static_cast<int>(std::lround(overlap.height * options_.band));
+  cv::Rect roi(overlap.x, overlap.y + (overlap.height - bandRows) / 2, overlap.width, bandRows);
+  roi.width -= roi.width % k;
+  roi.height -= roi.height % k;
+  const cv::Size small(roi.width / k, roi.height / k);
+  const int nx = (small.width - 2 * margin) / t;
+  const int ny = (small.height - 2 * margin) / t;
+  out.disparityPx = disparityInUsePx;
+  if (nx <= 0 || ny <= 0) return out;
+
+  const cv::Rect smallRect(cv::Point(0, 0), small);
+  cv::Mat ref = bandRef_(smallRect);
+  cv::Mat oth = bandOther_(smallRect);
+  // Float first, then the pyramid: rounding the smoothed copy to the input
+  // depth would add quantisation noise to faint texture.
+  cv::Mat fullR = fullRef_(cv::Rect(cv::Point(0, 0), roi.size()));
+  cv::Mat fullO = fullOther_(cv::Rect(cv::Point(0, 0), roi.size()));
+  reference(roi).convertTo(k == 1 ? ref : fullR, CV_32F);
+  other(roi).convertTo(k == 1 ? oth : fullO, CV_32F);
+  if (k == 2) {
+    cv::pyrDown(fullR, ref, small);
+    cv::pyrDown(fullO, oth, small);
+  } else if (k == 4) {
+    const cv::Rect halfRect(0, 0, roi.width / 2, roi.height / 2);
+    cv::Mat halfR = halfRef_(halfRect);
+    cv::Mat halfO = halfOther_(halfRect);
+    cv::pyrDown(fullR, halfR, halfRect.size());
+    cv::pyrDown(fullO, halfO, halfRect.size());
+    cv::pyrDown(halfR, ref, small);
+    cv::pyrDown(halfO, oth, small);
+  }
+
+  // Lay the tile grid centred, keeping `margin` free on every side for the
+  // resampling of the refinement passes.
+  const int x0 = (small.width - nx * t) / 2;
+  const int y0 = (small.height - ny * t) / 2;
+  int n = 0;
+  for (int j = 0; j < ny; ++j) {
+    for (int i = 0; i < nx; ++i) {
+      const cv::Point tl(x0 + i * t, y0 + j * t);
+      cv::Point2d s;
+      double energy = 0.0;
+      ++out.tiles;
+      if (!correlate(ref, oth, tl, &s, &energy)) continue;
+      // The other camera's content moved by s (measuring scale); in full
+      // resolution that is (d_in_use - d_true) · shiftPerPixel.
+      const double along = (s.x * direction_[0] + s.y * direction_[1]) * k;
+      const auto u = static_cast<std::size_t>(n);
+      values_[u] = -along / perPixel_;
+      energies_[u] = energy;
+      // pyrDown's pixel x sits on the source's pixel k·x.
+      centres_[u] =
+          cv::Point2d(roi.x + (tl.x + 0.5 * (t - 1)) * k, roi.y + (tl.y + 0.5 * (t - 1)) * k);
+      ++n;
+    }
+  }
+  out.confidentTiles = n;
+  if (n == 0) return out;
+  std::copy(energies_.begin(), energies_.begin() + n, scratch_.begin());
+  out.confidence = medianOf(scratch_, n);
+
+  // Ground: median shift from the lower quartile (see the header).
+  std::copy(values_.begin(), values_.begin() + n, scratch_.begin());
+  std::sort(scratch_.begin(), scratch_.begin() + n);
+  double centre = scratch_[static_cast<std::size_t>((n - 1) / 4)];
+  const double w = options_.groundClusterPx;
+  int members = 0;
+  for (int iter = 0; iter < 20; ++iter) {
+    const auto lo = std::lower_bound(scratch_.begin(), scratch_.begin() + n, centre - w);
+    const auto hi = std::upper_bound(scratch_.begin(), scratch_.begin() + n, centre + w);
+    members = static_cast<int>(hi - lo);
+    if (members == 0) break;
+    const auto mid = lo + members / 2;
+    const double next = members % 2 ? *mid : 0.5 * (*mid + *(mid - 1));
+    if (std::abs(next - centre) < 1e-6) break;
+    centre = next;
+  }
+  out.groundTiles = members;
+  if (members < options_.minTiles) return out;
+  out.valid = true;
+  out.residualPx = centre;
+  out.disparityPx = disparityInUsePx + centre;
+
+  if (options_.fitPlane) {
+    // Least squares over the ground tiles, then once more without the tiles
+    // that the first plane puts outside the cluster width.
+    DisparityPlane plane;
+    double cx = 0.0, cy = 0.0;
+    for (int i = 0; i < n; ++i) {
+      cx += centres_[static_cast<std::size_t>(i)].x;
+      cy += centres_[static_cast<std::size_t>(i)].y;
+    }
+    cx /= n;
+    cy /= n;
+    for (int pass = 0; pass < 2; ++pass) {
+      cv::Matx33d ata = cv::Matx33d::zeros();
+      cv::Vec3d atb(0, 0, 0);
+      int used = 0;
+      for (int i = 0; i < n; ++i) {
+        const auto u = static_cast<std::size_t>(i);
+        const double predicted =
+            pass == 0 ? centre : plane.at(centres_[u].x, centres_[u].y) - disparityInUsePx;
+        if (std::abs(values_[u] - predicted) > w) continue;
+        const cv::Vec3d row(1.0, centres_[u].x - cx, centres_[u].y - cy);
+        ata += row * row.t();
+        atb += row * values_[u];
+        ++used;
+      }
+      if (used < 3) break;
+      // A band of one tile row (or column) cannot see that slope: keep it 0.
+      for (int a = 1; a < 3; ++a) {
+        if (ata(a, a) < ata(0, 0)) {  // spread of tile centres under 1 px
+          for (int b = 0; b < 3; ++b) ata(a, b) = ata(b, a) = 0.0;
+          ata(a, a) = 1.0;
+          atb[a] = 0.0;
+        }
+      }
+      cv::Vec3d x;
+      if (!cv::solve(ata, atb, x, cv::DECOMP_CHOLESKY)) break;
+      plane.b = x[1];
+      plane.c = x[2];
+      plane.a = disparityInUsePx + x[0] - x[1] * cx - x[2] * cy;
+      plane.valid = true;
+    }
+    out.plane = plane;
+  }
+  return out;
+}
+
+DisparityTracker::Update DisparityTracker::update(const cv::Mat& reference, const cv::Mat& other,
+                                                  cv::Rect overlap, double disparityInUsePx,
+                                                  std::int64_t timestampNs) {
+  Update u;
+  u.measurement = measure(reference, other, overlap, disparityInUsePx);
+  if (u.measurement.valid) u.inlier = filter_.push(u.measurement.disparityPx, timestampNs);
+  u.filterReady = filter_.ready();
+  u.filteredPx = filter_.value();
+  if (u.filterReady && std::abs(u.filteredPx - requested_) > options_.thresholdPx) {
+    requested_ = u.filteredPx;
+    u.changed = true;
+  }
+  u.newDisparityPx = requested_;
+  return u;
+}
+
+}  // namespace alignd

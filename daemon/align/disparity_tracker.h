@@ -1,0 +1,193 @@
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "daemon/core/status.h"
+
+namespace alignd {
+
+// Options of the disparity tracker (config section `tracker:`; the keys are
+// the snake_case form of the names).
+struct TrackerOptions {
+  int everyNFrames = 2;          // measure on every Nth frame set (due())
+  int downscale = 2;             // 1, 2 or 4: measure on a copy shrunk by this factor (pyrDown)
+  double band = 0.6;             // fraction (0, 1] of the valid overlap's height used, centred
+  int tileSize = 64;             // tile side at the measuring scale (16..256, a power of two)
+  double minConfidence = 0.12;   // per-tile phase-correlation peak energy in [0, 1]
+  double minPeakRatio = 8.0;     // per-tile peak over the correlation surface's spread
+  double minTexture = 1.5;       // per-tile intensity standard deviation (input DN)
+  int minTiles = 4;              // fewer ground tiles than this: the estimate is rejected
+  double groundClusterPx = 0.5;  // half width of the ground cluster (full-resolution px)
+  int window = 5;                // Hampel window (estimates)
+  double hampelK = 3.0;          // Hampel rejection, in robust standard deviations
+  double maxRatePxPerS = 5.0;    // rate limit of the filtered disparity
+  double thresholdPx = 0.1;      // report a new disparity when the filter moved this far
+  bool fitPlane = false;         // also fit d(x, y) = a + b·x + c·y over the ground tiles
+};
+
+// Checks ranges; the error names the field (config key) and the reason.
+Status validateTrackerOptions(const TrackerOptions& options);
+
+// d(x, y) = a + b·x + c·y in full-resolution rectified pixels (x, y from the
+// image's top-left corner).
+struct DisparityPlane {
+  double a = 0.0;
+  double b = 0.0;
+  double c = 0.0;
+  bool valid = false;
+  double at(double x, double y) const { return a + b * x + c * y; }
+};
+
+// One measurement from one aligned pair.
+struct DisparityMeasurement {
+  bool valid = false;        // false: too few confident, textured ground tiles
+  double residualPx = 0.0;   // true ground disparity minus the disparity in use
+  double disparityPx = 0.0;  // disparity in use + residual
+  int tiles = 0;             // tiles laid out
+  int confidentTiles = 0;    // tiles that passed the texture and confidence tests
+  int groundTiles = 0;       // confident tiles in the ground cluster
+  double confidence = 0.0;   // median peak energy of the confident tiles
+  DisparityPlane plane;      // absolute disparity; valid only with fitPlane
+};
+
+// Robust time filter of disparity measurements: a causal Hampel filter over
+// the last `window` measurements (a measurement further than hampelK robust
+// standard deviations from the window's median is replaced by the median),
+// then a rate limit on the output. States: acquiring (fewer than
+// min(3, window) measurements: no output) -> tracking (the first output is
+// the median of the measurements so far, not rate limited; later outputs
+// move by at most maxRatePxPerS · dt). Allocates only at construction.
+//
+// Thread safety: none; one thread owns it.
+class DisparityFilter {
+ public:
+  DisparityFilter(int window, double hampelK, double maxRatePxPerS);
+
+  // Adds a measurement taken at timestampNs (monotonic; a non-increasing
+  // timestamp allows no movement). Returns true if it was an inlier.
+  bool push(double disparityPx, std::int64_t timestampNs);
+  bool ready() const { return ready_; }
+  double value() const { return value_; }  // valid once ready()
+  void reset();
+
+ private:
+  double median(int count);
+  std::vector<double> ring_;
+  std::vector<double> scratch_;
+  int count_ = 0;
+  int next_ = 0;
+  double hampelK_;
+  double maxRate_;
+  bool ready_ = false;
+  double value_ = 0.0;
+  std::int64_t lastNs_ = 0;
+};
+
+// Measures the disparity of the ground between the reference camera and one
+// other camera from their aligned (rectified, shifted) images, filters it
+// over time and says when the maps should be rebuilt with a new disparity.
+//
+// Method: the valid overlap (cropped to a centred band of rows) is shrunk by
+// `downscale` (Gaussian pyramid: little aliasing, which would bias the
+// shift) and cut into tiles. Per tile, a Hann-windowed phase correlation
+// gives the shift between the two images, refined twice by resampling the
+// other tile at the estimate (Lanczos-4, exact float weights) and
+// correlating again, so the
+// estimate converges on the shift instead of keeping phase correlation's
+// sub-pixel bias. Tiles with little texture or a weak correlation peak are
+// dropped. The shift, along the camera's baseline direction, is the residual
+// disparity d_true - d_in_use.
+//
+// Ground, not trees: anything raised is closer to the cameras and so has a
+// LARGER disparity; errors of the method are symmetric. The ground is
+// therefore the lowest dense cluster of tile values, found by a median shift
+// started at the lower quartile: repeatedly take the median of the tiles
+// within groundClusterPx of the current centre. A plain median of all tiles
+// is pulled up by any fraction of raised tiles (and follows them once they
+// are more than half); a low quantile alone is pulled down by the ground
+// tiles' own spread. The median shift has neither bias while the ground holds
+// more than about a quarter of the tiles.
+//
+// Buffers are sized at create() for the largest overlap (the image size);
+// steady state writes only into them (OpenCV's DFT keeps small internal
+// scratch of its own).
+//
+// Thread safety: none; one thread owns it (the tracker runs off the frame
+// path, on a copy or on frames it borrows for the duration of update()).
+class DisparityTracker {
+ public:
+  // imageSize/imageType: of the aligned images (CV_8UC1 or CV_16UC1).
+  // shiftPerPixel: RigAligner::shiftPerPixel(camera), the direction in which
+  // the camera's principal point moves per pixel of disparity.
+  // initialDisparityPx: the disparity the maps start with.
+  static Result<DisparityTracker> create(const TrackerOptions& options, cv::Size imageSize,
+                                         int imageType, cv::Vec2d shiftPerPixel,
+                                         double initialDisparityPx);
+
+  // True on the frame sets the tracker wants to see (every Nth sequence).
+  bool due(std::uint64_t sequence) const {
+    return sequence % static_cast<std::uint64_t>(options_.everyNFrames) == 0;
+  }
+
+  // One measurement, no filtering. reference/other: the aligned images of
+  // the reference and the other camera, made with maps at
+  // disparityInUsePx; overlap: the maps' valid overlap. Invalid (valid ==
+  // false) if the images do not match create()'s size and type.
+  DisparityMeasurement measure(const cv::Mat& reference, const cv::Mat& other, cv::Rect overlap,
+                               double disparityInUsePx);
+
+  struct Update {
+    DisparityMeasurement measurement;
+    bool inlier = false;       // the filter kept the measurement
+    bool filterReady = false;  // filteredPx is meaningful
+    double filteredPx = 0.0;
+    bool changed = false;         // rebuild the maps with newDisparityPx
+    double newDisparityPx = 0.0;  // the disparity to use (== requested())
+  };
+  // measure() + filter + threshold. changed is true when the filtered value
+  // is more than thresholdPx away from the last requested disparity; the
+  // request then becomes the filtered value.
+  Update update(const cv::Mat& reference, const cv::Mat& other, cv::Rect overlap,
+                double disparityInUsePx, std::int64_t timestampNs);
+
+  // The disparity last asked for (initially initialDisparityPx).
+  double requested() const { return requested_; }
+  // Forget history (e.g. after the disparity source changed), start at d.
+  void reset(double disparityPx);
+  const TrackerOptions& options() const { return options_; }
+
+ private:
+  DisparityTracker(const TrackerOptions& options, cv::Size imageSize, int imageType,
+                   cv::Vec2d shiftPerPixel, double initialDisparityPx);
+  // Shift (x, y) of `other` against `reference` within one tile, in pixels of
+  // the measuring scale, with its peak energy. False if not confident.
+  bool correlate(const cv::Mat& ref, const cv::Mat& other, cv::Point tl, cv::Point2d* shift,
+                 double* energy);
+  cv::Point2d phaseCorrelate(const cv::Mat& a, const cv::Mat& b, double* energy, double* peakRatio);
+
+  TrackerOptions options_;
+  cv::Size imageSize_;
+  int imageType_;
+  cv::Vec2d direction_;  // unit baseline direction
+  double perPixel_;      // |shiftPerPixel|
+  DisparityFilter filter_;
+  double requested_;
+
+  // Pre-sized work buffers.
+  cv::Mat fullRef_, fullOther_;  // CV_32F, imageSize
+  cv::Mat halfRef_, halfOther_;  // CV_32F, imageSize / 2 (downscale 4 only)
+  cv::Mat bandRef_, bandOther_;  // CV_32F, imageSize / downscale
+  cv::Mat hann_;                 // tile x tile CV_32F
+  cv::Mat tileA_, tileB_;
+  cv::Mat shiftedBig_;             // (tile + 2 margin)^2 CV_32F
+  cv::Mat kernelX_, kernelY_;      // 1 x 8 CV_32F Lanczos-4 taps
+  cv::Mat specA_, specB_, cross_;  // CV_32FC2
+  cv::Mat corr_;
+  std::vector<double> values_, scratch_, energies_;
+  std::vector<cv::Point2d> centres_;
+};
+
+}  // namespace alignd

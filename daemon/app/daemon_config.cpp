@@ -1,0 +1,147 @@
+#include "daemon/app/daemon_config.h"
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "daemon/core/yaml_reader.h"
+
+namespace alignd {
+
+namespace {
+
+std::string resolve(const std::string& path, const std::string& base) {
+  if (path.empty() || base.empty() || std::filesystem::path(path).is_absolute()) return path;
+  return (std::filesystem::path(base) / path).lexically_normal().string();
+}
+
+}  // namespace
+
+Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::string& file,
+                                       const std::string& configDir) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(yamlText);
+  } catch (const YAML::Exception& e) {
+    return Status::error("config '" + file + "': not valid YAML: " + e.what());
+  }
+  if (!root.IsMap())
+    return Status::error("config '" + file + "': expected a mapping at the top level");
+
+  DaemonConfig c;
+  c.file = file;
+  c.configDir = configDir;
+  YamlSection top(root);
+
+  // calibration: FILE, or {intrinsics: FILE, extrinsics: FILE}
+  if (top.has("calibration") && top.node()["calibration"].IsMap()) {
+    YamlSection cal = top.section("calibration");
+    c.calibration = resolve(cal.requiredString("intrinsics"), configDir);
+    c.calibrationExtrinsics = resolve(cal.requiredString("extrinsics"), configDir);
+    cal.finish();
+  } else {
+    c.calibration = resolve(top.requiredString("calibration"), configDir);
+  }
+
+  auto cams = top.list("cameras");
+  if (cams.size() < 2 && top.has("cameras")) top.error("cameras", "at least 2 cameras are needed");
+  if (!top.has("cameras")) top.error("cameras", "missing (required): a list of at least 2 cameras");
+  if (cams.size() > static_cast<std::size_t>(kMaxCameras)) {
+    top.error("cameras", "at most " + std::to_string(kMaxCameras) + " cameras");
+  }
+  for (auto& cam : cams) {
+    CameraConfig cc;
+    cc.path = cam.path();
+    cc.source = cam.choice("source", "", {"replay", "aravis", "v4l2"});
+    if (!cam.has("source")) cam.error("source", "missing (required): replay, aravis or v4l2");
+    if (!cc.source.empty()) {
+      if (cam.has(cc.source) && !cam.node()[cc.source].IsMap()) {
+        cam.error(cc.source, "expected a mapping");
+      }
+      cc.section = cam.node()[cc.source] ? cam.node()[cc.source] : YAML::Node(YAML::NodeType::Map);
+      (void)cam.section(cc.source);  // marks the key known; the driver checks its fields
+    }
+    (void)cam.optionalString("name");
+    cam.finish();
+    c.cameras.push_back(cc);
+  }
+
+  YamlSection d = top.section("disparity");
+  const std::string mode = d.choice("mode", "fixed", {"fixed", "altitude"});
+  if (mode == "fixed") {
+    c.disparity.mode = DisparityConfig::Mode::kFixed;
+    c.disparity.px = d.number("px", 0.0, -1000.0, 1000.0);
+    if (d.has("altitude_m")) d.error("altitude_m", "only with mode: altitude");
+  } else {
+    c.disparity.mode = DisparityConfig::Mode::kAltitude;
+    if (!d.has("altitude_m")) d.error("altitude_m", "missing (required with mode: altitude)");
+    c.disparity.altitudeM = d.number("altitude_m", 100.0, 0.5, 100000.0);
+    if (d.has("px")) d.error("px", "only with mode: fixed");
+  }
+  d.finish();
+
+  YamlSection p = top.section("pipeline");
+  c.pipeline.rawFramesPerCamera =
+      static_cast<std::size_t>(p.integer("raw_frames_per_camera", 8, 2, 256));
+  c.pipeline.alignedSets = static_cast<std::size_t>(p.integer("aligned_sets", 4, 1, 256));
+  c.pipeline.queueDepth = static_cast<std::size_t>(p.integer("queue_depth", 4, 1, 1024));
+  bool allReplay = !c.cameras.empty();
+  for (const auto& cam : c.cameras) allReplay = allReplay && cam.source == "replay";
+  c.pipeline.overflow =
+      p.choice("overflow", allReplay ? "block" : "drop_newest", {"drop_newest", "block"}) == "block"
+          ? OverflowPolicy::kBlock
+          : OverflowPolicy::kDropNewest;
+  c.pipeline.pairingToleranceNs =
+      static_cast<std::int64_t>(p.number("pairing_tolerance_ms", 0.0, 0.0, 10000.0) * 1e6);
+  c.pipeline.remapper = p.choice("remap", "fast", {"fast", "opencv"});
+  c.pipeline.pairingMaxWaitNs =
+      static_cast<std::int64_t>(p.number("pairing_max_wait_ms", 0.0, 0.0, 60000.0) * 1e6);
+  p.finish();
+
+  YamlSection s = top.section("storage");
+  c.storage.root = resolve(s.string("root", "/var/lib/alignd"), configDir);
+  const std::string fmt = s.choice("format", "pgm", {"pgm", "tiff", "png"});
+  c.storage.format =
+      parseImageFormat(fmt).isOk() ? parseImageFormat(fmt).value() : ImageFormat::kPgm;
+  c.storage.pngLevel = static_cast<int>(s.integer("png_level", 1, 0, 9));
+  c.storage.previewEvery = static_cast<int>(s.integer("preview_every", 0, 0, 1000000));
+  const std::string codec = s.choice("tiff_compression", "none", {"none", "deflate", "zstd"});
+  c.storage.tiffCodec = parseTiffCodec(codec).isOk() ? parseTiffCodec(codec).value() : TiffCodec::kNone;
+  c.storage.tiffLevel = static_cast<int>(
+      s.integer("tiff_level", 1, 1, c.storage.tiffCodec == TiffCodec::kZstd ? 19 : 9));
+  c.storage.minFreeBytes =
+      static_cast<std::uint64_t>(s.integer("min_free_mb", 300, 0, 1 << 24)) << 20;
+  c.storage.freeCheckIntervalMs = s.integer("free_check_ms", 1000, 0, 3600 * 1000);
+  const std::string fsync = s.choice("fsync", "index", {"none", "index", "every_frame"});
+  c.storage.fsync = parseFsyncPolicy(fsync).isOk() ? parseFsyncPolicy(fsync).value() : FsyncPolicy::kIndex;
+  c.storage.fsyncIntervalMs = s.integer("fsync_interval_ms", 1000, 0, 3600 * 1000);
+  s.finish();
+
+  YamlSection h = top.section("health");
+  c.socketPath = h.string("socket", c.socketPath);
+  h.finish();
+
+  YamlSection l = top.section("log");
+  c.logLevel = l.choice("level", "info", {"trace", "debug", "info", "warn", "error"});
+  l.finish();
+
+  top.finish();
+  if (!top.ok()) {
+    std::string msg = "config '" + file + "':";
+    for (const auto& e : top.errors()) msg += "\n  " + e;
+    return Status::error(msg);
+  }
+  c.storage.cameras = static_cast<int>(c.cameras.size());
+  return c;
+}
+
+Result<DaemonConfig> loadDaemonConfig(const std::string& file) {
+  std::ifstream in(file);
+  if (!in) return Status::error("config '" + file + "': cannot be read (missing or no permission)");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const auto dir = std::filesystem::absolute(file).parent_path().string();
+  return parseDaemonConfig(ss.str(), file, dir);
+}
+
+}  // namespace alignd

@@ -1,0 +1,203 @@
+// alignd: the on-board image alignment daemon.
+//
+//   alignd --config FILE [--out DIR] [--socket PATH]
+//   alignd replay --calibration CAL.yml --camera SRC0 --camera SRC1 [...] --out DIR
+//                 [--disparity PX | --altitude M] [--rate FPS | --fast] [--format pgm|tiff|png]
+//
+// Exit codes: 0 done, 1 runtime failure, 2 bad usage/config/calibration/input.
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <opencv2/core/version.hpp>
+
+#include "daemon/app/daemon_config.h"
+#include "daemon/app/run.h"
+#include "daemon/app/version.h"
+#include "daemon/core/clock.h"
+#include "daemon/health/service_log.h"
+#include "drivers/replay/replay_source.h"
+#include "drivers/source_registry.h"
+
+namespace {
+
+void printVersion() {
+  std::printf("alignd %s (git %s, %s build)\n", ALIGND_VERSION, ALIGND_GIT_REVISION,
+              ALIGND_BUILD_TYPE);
+  std::printf("OpenCV %s\n", CV_VERSION);
+  const auto names = alignd::SourceRegistry::builtin().names();
+  std::string list;
+  for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
+  std::printf("sources: %s\n", list.c_str());
+}
+
+bool setLogLevel(const std::string& level) {
+  const auto l = spdlog::level::from_str(level);
+  if (l == spdlog::level::off && level != "off") return false;
+  spdlog::set_level(l);
+  return true;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace alignd;
+  // Log lines go to journald under systemd, else to stderr; stdout carries
+  // the run summary only.
+  setupLogging(LogTarget::kAuto);
+  CLI::App app{"alignd: aligns the frames of a multi-aperture camera payload and stores them"};
+  app.set_version_flag("--version", [] {
+    printVersion();
+    return std::string();
+  });
+  std::string configFile, outDir, socketPath, logLevel = "info";
+  app.add_option("--config", configFile, "daemon config (YAML; see config/alignd.yaml)");
+  app.add_option("--out", outDir, "output root (overrides storage.root)");
+  app.add_option("--socket", socketPath, "health/control socket path (overrides health.socket)");
+  app.add_option("--log-level", logLevel, "trace, debug, info, warn, error")
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
+
+  auto* replay = app.add_subcommand("replay", "align a recorded flight (no config file needed)");
+  std::string calibration, extrinsics, format = "pgm", disparityText;
+  std::vector<std::string> cameras;
+  double altitude = 0.0, rate = 0.0;
+  bool fast = false;
+  int previewEvery = 0, pngLevel = 1;
+  replay->add_option("--calibration", calibration, "calibration (OpenCV YAML/XML: M1 D1 M2 D2 R T)")
+      ->required();
+  replay->add_option("--extrinsics", extrinsics, "extrinsics file of the two-file form (R T)");
+  replay
+      ->add_option("--camera", cameras,
+                   "a video file or image directory per camera; the first is the reference")
+      ->required();
+  replay->add_option("--out", outDir, "output root; a session directory is created under it")
+      ->required();
+  auto* optDisparity =
+      replay->add_option("--disparity", disparityText, "fixed disparity in pixels");
+  auto* optAltitude =
+      replay->add_option("--altitude", altitude, "altitude above flat ground (m): d = f*B/Z")
+          ->check(CLI::PositiveNumber);
+  optDisparity->excludes(optAltitude);
+  auto* optRate = replay->add_option("--rate", rate, "replay at this many frames per second")
+                      ->check(CLI::PositiveNumber);
+  auto* optFast = replay->add_flag("--fast", fast, "as fast as possible");
+  optRate->excludes(optFast);
+  replay->add_option("--format", format, "pgm, tiff or png")
+      ->check(CLI::IsMember({"pgm", "tiff", "png"}));
+  replay->add_option("--png-level", pngLevel, "PNG compression level 0..9")
+      ->check(CLI::Range(0, 9));
+  replay
+      ->add_option("--preview-every", previewEvery,
+                   "write an overlay preview of every Nth set (0: none)")
+      ->check(CLI::NonNegativeNumber);
+  replay->add_option("--socket", socketPath, "health/control socket path");
+  std::string remapper = "fast";
+  replay->add_option("--remap", remapper, "remap kernel: fast (default) or opencv (cv::remap)")
+      ->check(CLI::IsMember({"fast", "opencv"}));
+  std::int64_t minFreeMb = 300;
+  std::string fsyncPolicy = "index";
+  replay
+      ->add_option("--min-free-mb", minFreeMb,
+                   "stop writing while less than this is free (default 300; 0: until full)")
+      ->check(CLI::NonNegativeNumber);
+  replay->add_option("--fsync", fsyncPolicy, "durability: none, index (default) or every_frame")
+      ->check(CLI::IsMember({"none", "index", "every_frame"}));
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int code = app.exit(e);
+    return code == 0 ? kExitOk : kExitUsage;
+  }
+  if (!setLogLevel(logLevel)) return kExitUsage;
+
+  RunRequest request;
+  if (*replay) {
+    if (cameras.size() < 2) {
+      std::fprintf(stderr, "alignd replay: at least two --camera sources are needed\n");
+      return kExitUsage;
+    }
+    request.calibration = calibration;
+    request.calibrationExtrinsics = extrinsics;
+    const std::int64_t epoch = realtimeNs();
+    for (std::size_t i = 0; i < cameras.size(); ++i) {
+      ReplayOptions o;
+      o.camera = static_cast<int>(i);
+      o.path = cameras[i];
+      o.fast = fast;
+      o.rateFps = rate;
+      o.epochRealtimeNs = epoch;
+      request.sources.push_back(std::make_unique<ReplaySource>(o));
+    }
+    if (!disparityText.empty()) {
+      char* end = nullptr;
+      const double px = std::strtod(disparityText.c_str(), &end);
+      if (end == disparityText.c_str() || *end != '\0' || !(px > -1000 && px < 1000)) {
+        std::fprintf(stderr, "alignd replay: --disparity: '%s' is not a number of pixels\n",
+                     disparityText.c_str());
+        return kExitUsage;
+      }
+      request.disparity.mode = DisparityConfig::Mode::kFixed;
+      request.disparity.px = px;
+    } else if (*optAltitude) {
+      request.disparity.mode = DisparityConfig::Mode::kAltitude;
+      request.disparity.altitudeM = altitude;
+    }
+    // A recorded flight loses nothing: the replay waits for the pipeline.
+    request.pipeline.overflow = OverflowPolicy::kBlock;
+    request.pipeline.remapper = remapper;
+    request.storage.root = outDir;
+    request.storage.format = parseImageFormat(format).value();
+    request.storage.pngLevel = pngLevel;
+    request.storage.previewEvery = previewEvery;
+    request.storage.minFreeBytes = static_cast<std::uint64_t>(minFreeMb) << 20;
+    request.storage.fsync = parseFsyncPolicy(fsyncPolicy).value();
+    request.socketPath = socketPath;
+    return runAlignment(std::move(request));
+  }
+
+  if (configFile.empty()) {
+    std::fprintf(stderr,
+                 "alignd: --config FILE or the 'replay' subcommand is needed (see --help)\n");
+    return kExitUsage;
+  }
+  auto config = loadDaemonConfig(configFile);
+  if (!config) {
+    std::fprintf(stderr, "alignd: %s\n", config.message().c_str());
+    return kExitUsage;
+  }
+  DaemonConfig& c = config.value();
+  if (!setLogLevel(c.logLevel)) return kExitUsage;
+  request.calibration = c.calibration;
+  request.calibrationExtrinsics = c.calibrationExtrinsics;
+  const std::int64_t epoch = realtimeNs();
+  auto errors = std::make_shared<std::vector<std::string>>();
+  for (std::size_t i = 0; i < c.cameras.size(); ++i) {
+    const CameraConfig& cam = c.cameras[i];
+    if (!SourceRegistry::builtin().has(cam.source)) {
+      errors->push_back("field '" + cam.path + ".source': '" + cam.source +
+                        "' is not in this build");
+      continue;
+    }
+    YamlSection section(cam.section, cam.path + "." + cam.source, errors);
+    SourceContext ctx;
+    ctx.camera = static_cast<int>(i);
+    ctx.configDir = c.configDir;
+    ctx.epochRealtimeNs = epoch;
+    auto src = SourceRegistry::builtin().create(cam.source, section, ctx);
+    if (src) request.sources.push_back(std::move(src));
+  }
+  if (!errors->empty()) {
+    std::string msg = "alignd: config '" + c.file + "':";
+    for (const auto& e : *errors) msg += "\n  " + e;
+    std::fprintf(stderr, "%s\n", msg.c_str());
+    return kExitUsage;
+  }
+  request.disparity = c.disparity;
+  request.pipeline = c.pipeline;
+  request.storage = c.storage;
+  if (!outDir.empty()) request.storage.root = outDir;
+  request.socketPath = socketPath.empty() ? c.socketPath : socketPath;
+  return runAlignment(std::move(request));
+}

@@ -1,0 +1,190 @@
+#include "daemon/app/run.h"
+
+#include <pthread.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+#include <thread>
+
+#include "daemon/align/calibration.h"
+#include "daemon/align/rig_aligner.h"
+#include "daemon/app/health_bridge.h"
+#include "daemon/health/service_log.h"
+#include "daemon/pipeline/pipeline.h"
+
+namespace alignd {
+
+namespace {
+
+// Turns SIGINT/SIGTERM into Pipeline::stop() on a thread of its own (sigwait),
+// so that no code runs in signal context. The signals are blocked in every
+// thread: block them before any thread is started.
+class SignalWatcher {
+ public:
+  SignalWatcher(Pipeline& pipeline, HealthBridge* health) : pipeline_(pipeline), health_(health) {
+    sigemptyset(&set_);
+    sigaddset(&set_, SIGINT);
+    sigaddset(&set_, SIGTERM);
+    sigaddset(&set_, SIGHUP);
+    sigaddset(&set_, SIGUSR1);  // used to wake the watcher at the end
+    thread_ = std::thread([this] { loop(); });
+  }
+  ~SignalWatcher() {
+    done_ = true;
+    pthread_kill(thread_.native_handle(), SIGUSR1);
+    thread_.join();
+  }
+  static void blockInThisProcess() {
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGTERM);
+    sigaddset(&set, SIGHUP);
+    sigaddset(&set, SIGUSR1);
+    pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  }
+
+ private:
+  void loop() {
+    while (!done_) {
+      int sig = 0;
+      if (sigwait(&set_, &sig) != 0) continue;
+      if (sig == SIGINT || sig == SIGTERM) {
+        spdlog::info("signal {}: stopping; draining the queues",
+                     sig == SIGINT ? "SIGINT" : "SIGTERM");
+        if (health_ != nullptr) health_->beginStopping();  // STOPPING=1
+        pipeline_.stop();
+      } else if (sig == SIGHUP) {
+        spdlog::info("SIGHUP: logs reopened ({})", toString(reopenLogs()));
+      }
+    }
+  }
+  Pipeline& pipeline_;
+  HealthBridge* health_;  // borrowed, may be null
+  sigset_t set_{};
+  std::atomic<bool> done_{false};
+  std::thread thread_;
+};
+
+void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
+  std::printf("session: %s\n", s.sessionDir.c_str());
+  std::printf("sets: %llu paired, %llu aligned, %llu written, %llu not stored\n",
+              static_cast<unsigned long long>(s.setsPaired),
+              static_cast<unsigned long long>(s.setsAligned),
+              static_cast<unsigned long long>(s.setsWritten),
+              static_cast<unsigned long long>(s.setsNotStored));
+  for (std::size_t c = 0; c < s.cameras.size(); ++c) {
+    const auto& cam = s.cameras[c];
+    std::printf(
+        "camera %zu: %llu frames, %llu unmatched, %llu dropped (no buffer %llu, queue full %llu, "
+        "not ok %llu)  [%s]\n",
+        c, static_cast<unsigned long long>(cam.delivered),
+        static_cast<unsigned long long>(cam.unmatched),
+        static_cast<unsigned long long>(cam.droppedNoBuffer + cam.droppedQueueFull + cam.notOk),
+        static_cast<unsigned long long>(cam.droppedNoBuffer),
+        static_cast<unsigned long long>(cam.droppedQueueFull),
+        static_cast<unsigned long long>(cam.notOk), cam.source.c_str());
+  }
+  std::printf("disparity: %.3f px (%s; %.1f m above flat ground)\n", s.disparityPx,
+              toString(s.disparitySource), aligner.altitudeForDisparity(s.disparityPx));
+  std::printf("align time per set: mean %.2f ms, p50 %.2f ms, p99 %.2f ms\n", s.alignTime.meanMs,
+              s.alignTime.p50Ms, s.alignTime.p99Ms);
+  std::printf("capture to written: p50 %.1f ms, p99 %.1f ms\n", s.latency.p50Ms, s.latency.p99Ms);
+  if (s.storageFullEvents > 0 || s.storageState == StorageState::kFull) {
+    std::printf("storage: full %llu time(s), now %s; %llu MiB free\n",
+                static_cast<unsigned long long>(s.storageFullEvents), toString(s.storageState),
+                static_cast<unsigned long long>(s.freeBytes >> 20));
+  }
+  if (s.writeErrors > 0) {
+    std::printf("storage: %llu write errors, last: %s\n",
+                static_cast<unsigned long long>(s.writeErrors), s.lastStorageError.c_str());
+  }
+  std::fflush(stdout);
+}
+
+}  // namespace
+
+int runAlignment(RunRequest request) {
+  auto calibration = request.calibrationExtrinsics.empty()
+                         ? loadCalibration(request.calibration)
+                         : loadCalibration(request.calibration, request.calibrationExtrinsics);
+  if (!calibration) {
+    spdlog::error("{}", calibration.message());
+    return kExitUsage;
+  }
+  const int cameras = static_cast<int>(request.sources.size());
+  if (calibration->cameraCount() != cameras) {
+    spdlog::error("calibration '{}' describes {} cameras, but {} are configured",
+                  calibration->source, calibration->cameraCount(), cameras);
+    return kExitUsage;
+  }
+  auto aligner = RigAligner::create(calibration.value());
+  if (!aligner) {
+    spdlog::error("calibration '{}': {}", calibration->source, aligner.message());
+    return kExitUsage;
+  }
+
+  // Before any source opens: Aravis starts its own threads in open(), and a
+  // thread without the mask would take SIGINT and end the process.
+  SignalWatcher::blockInThisProcess();
+  // Open every source; a source that cannot be opened is bad input.
+  for (int c = 0; c < cameras; ++c) {
+    FrameSource& src = *request.sources[c];
+    Status s = src.open();
+    if (!s) {
+      spdlog::error("camera {}: {}", c, s.message());
+      for (int k = c - 1; k >= 0; --k) request.sources[k]->stop();
+      return kExitUsage;
+    }
+    if (src.frameSize() != calibration->imageSize) {
+      spdlog::error("camera {} ({}): images are {}x{} but calibration '{}' is for {}x{}", c,
+                    src.name(), src.frameSize().width, src.frameSize().height, calibration->source,
+                    calibration->imageSize.width, calibration->imageSize.height);
+      return kExitUsage;
+    }
+  }
+
+  double px = request.disparity.px;
+  DisparitySource source = DisparitySource::kFixed;
+  if (request.disparity.mode == DisparityConfig::Mode::kAltitude) {
+    px = aligner->disparityForAltitude(request.disparity.altitudeM);
+    source = DisparitySource::kAltitude;
+    spdlog::info("altitude {} m -> disparity {:.3f} px", request.disparity.altitudeM, px);
+  }
+  auto maps = aligner->buildMaps(px);
+  request.storage.cameras = cameras;
+  if (request.storage.previewCrop.area() == 0) request.storage.previewCrop = maps->validOverlap;
+
+  SignalWatcher::blockInThisProcess();
+  Pipeline pipeline(request.pipeline, std::move(request.sources), aligner.value(), std::move(maps),
+                    source, request.storage);
+  Status started = pipeline.start();
+  if (!started) {
+    spdlog::error("{}", started.message());
+    return kExitRuntime;
+  }
+  HealthBridgeOptions healthOptions;
+  healthOptions.socketPath = request.socketPath;
+  HealthBridge health(pipeline, aligner.value(), healthOptions);
+  if (Status s = health.start(); !s) {
+    spdlog::error("{}", s.message());
+    pipeline.stop();
+    pipeline.wait();
+    return kExitRuntime;
+  }
+  SignalWatcher signals(pipeline, &health);
+  RunOutcome outcome = pipeline.wait();
+  health.stop();  // STOPPING=1, socket removed
+  const PipelineSnapshot snap = pipeline.snapshot();
+  printSummary(snap, aligner.value());
+  if (outcome.sourceError) {
+    spdlog::error("run ended by a source error: {}; everything written so far is intact",
+                  outcome.message);
+    return kExitRuntime;
+  }
+  if (snap.writeErrors > 0) return kExitRuntime;
+  return kExitOk;
+}
+
+}  // namespace alignd

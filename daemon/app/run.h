@@ -1,0 +1,32 @@
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "daemon/app/daemon_config.h"
+#include "drivers/frame_source.h"
+
+namespace alignd {
+
+// Exit codes of alignd (systemd's RestartPreventExitStatus=2 relies on them).
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitRuntime = 1;  // a failure while running (source, storage)
+inline constexpr int kExitUsage = 2;    // bad usage, config, calibration or input, before start
+
+// Everything one run needs, from the config file or from `alignd replay`.
+struct RunRequest {
+  std::string calibration;
+  std::string calibrationExtrinsics;  // two-file form when not empty
+  std::vector<std::unique_ptr<FrameSource>> sources;  // created, not yet opened
+  DisparityConfig disparity;
+  PipelineOptions pipeline;
+  StorageOptions storage;
+  std::string socketPath;  // empty: no health socket
+};
+
+// Opens everything, runs until the sources end or SIGINT/SIGTERM, drains,
+// closes the session and prints a summary. Returns the exit code.
+int runAlignment(RunRequest request);
+
+}  // namespace alignd

@@ -1,0 +1,215 @@
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "daemon/align/rig_aligner.h"
+#include "daemon/core/frame_pool.h"
+#include "daemon/core/frame_set.h"
+#include "daemon/core/spsc_queue.h"
+#include "daemon/core/status.h"
+#include "daemon/core/wakeup.h"
+#include "daemon/pipeline/frame_pairer.h"
+#include "daemon/pipeline/latency_window.h"
+#include "daemon/storage/session_writer.h"
+#include "drivers/frame_source.h"
+
+namespace alignd {
+
+struct PipelineOptions {
+  // Raw frames per camera in the pool (capture -> pairing -> align).
+  std::size_t rawFramesPerCamera = 8;
+  // Aligned frame sets in the pool (align -> write).
+  std::size_t alignedSets = 4;
+  // Depth of each queue between stages.
+  std::size_t queueDepth = 4;
+  // kDropNewest for live cameras (capture never stalls), kBlock for a replay
+  // as fast as possible (nothing is dropped, the replay waits).
+  OverflowPolicy overflow = OverflowPolicy::kDropNewest;
+  // The remap kernel behind every map: "fast" (SIMD, the same result as
+  // cv::remap, see daemon/remap) or "opencv" (cv::remap itself).
+  std::string remapper = "fast";
+  // Pairing tolerance; 0 = a quarter of the sources' frame period (5 FPS if unknown).
+  std::int64_t pairingToleranceNs = 0;
+  // How long a frame waits for its partners (live mode); 0 = two frame periods.
+  std::int64_t pairingMaxWaitNs = 0;
+};
+
+// Why a run ended.
+struct RunOutcome {
+  bool sourceError = false;   // a source ended with an error (exit code 1)
+  bool storageError = false;  // the session could not be written at all
+  std::string message;        // the sources' end-of-stream reasons, joined
+};
+
+// A thread-safe copy of the counters for health and the end-of-run summary.
+struct PipelineSnapshot {
+  struct Camera {
+    std::string source;
+    std::uint64_t delivered = 0;        // frames handed to the pipeline by the source
+    std::uint64_t droppedNoBuffer = 0;  // pool empty
+    std::uint64_t droppedQueueFull = 0;
+    std::uint64_t unmatched = 0;
+    std::uint64_t notOk = 0;  // delivered with a status other than ok (never aligned)
+    std::int64_t lastFrameMonoNs = 0;
+    bool ended = false;
+    SourceCounters sourceCounters;
+  };
+  struct Queue {
+    std::string name;
+    QueueCounters counters;
+  };
+  std::vector<Camera> cameras;
+  std::vector<Queue> queues;
+  std::uint64_t setsPaired = 0;
+  std::uint64_t setsAligned = 0;
+  std::uint64_t setsDroppedNoAlignedBuffer = 0;
+  std::uint64_t setsWritten = 0;
+  std::uint64_t setsNotStored = 0;  // paused or failed writes
+  std::uint64_t writeErrors = 0;
+  std::uint64_t bytesWritten = 0;
+  StorageState storageState = StorageState::kWriting;  // kFull: sets are counted, not stored
+  std::uint64_t storageFullEvents = 0;
+  std::uint64_t freeBytes = 0;  // free for the writer at its last check
+  bool recordingPaused = false;
+  std::string sessionDir;
+  std::string lastStorageError;
+  double disparityPx = 0.0;
+  DisparitySource disparitySource = DisparitySource::kFixed;
+  std::uint64_t mapSwaps = 0;
+  LatencyWindow::Summary alignTime;
+  LatencyWindow::Summary latency;  // capture (host receive) -> all files written
+  std::int64_t startedMonoNs = 0;
+};
+
+// The frame path: per-camera capture hand-off -> pairing -> align -> write.
+//
+//   source i --(SpscQueue, pool i)--> pairing thread --(SpscQueue<FrameSet>)-->
+//   align thread --(SpscQueue<FrameSet>, aligned pools)--> writer thread
+//
+// Frames come from fixed pools allocated in start() (one raw pool per camera,
+// one aligned pool per camera); queues are bounded and each has an overflow
+// policy and counters. In steady state nothing on this path allocates or locks.
+// New maps (a disparity change) are built on a map-builder thread and handed
+// to the align thread through a one-slot lock-free mailbox; the align thread
+// swaps them in between sets.
+//
+// State machine: created -> start() -> running -> (a source ends, or stop())
+// -> draining -> finished (wait() returns). Calls out of state return an error.
+//
+// Thread safety: start/wait/stop from the control (main) thread; snapshot()
+// and the control calls (setDisparity, pauseRecording, newSession) from any
+// thread. The pipeline owns the sources, pools, queues and threads; the
+// RigAligner is borrowed and must outlive the pipeline.
+class Pipeline {
+ public:
+  Pipeline(PipelineOptions options, std::vector<std::unique_ptr<FrameSource>> sources,
+           const RigAligner& aligner, std::unique_ptr<MapSet> initialMaps,
+           DisparitySource initialSource, StorageOptions storage);
+  ~Pipeline();
+  Pipeline(const Pipeline&) = delete;
+  Pipeline& operator=(const Pipeline&) = delete;
+
+  // Allocates the pools, opens the session, starts the stages and the
+  // sources (already open()ed by the caller). Unwinds on failure.
+  Status start();
+  // Blocks until every source has ended (or stop() was called), then drains
+  // the queues, closes the session and joins every thread.
+  RunOutcome wait();
+  // Asks the run to end (e.g. SIGINT): sources stop, queued frames are drained.
+  void stop();
+
+  // Control, from any thread. The maps are rebuilt off the frame path.
+  Status setDisparity(double disparityPx, DisparitySource source);
+  void pauseRecording(bool paused);
+  void newSession();
+
+  PipelineSnapshot snapshot() const;
+  const RigAligner& aligner() const { return aligner_; }
+
+ private:
+  class CameraSink;
+  class PairingStage;
+
+  void pairingLoop();
+  void alignLoop();
+  void writerLoop();
+  void mapBuilderLoop();
+  void onSourceEnded(int camera, const std::string& reason, bool error);
+  void releaseAligned(const FrameSet& set);
+  Status prepareMaps(MapSet& maps) const;
+
+  enum class State { kCreated, kRunning, kFinished };
+
+  PipelineOptions options_;
+  std::vector<std::unique_ptr<FrameSource>> sources_;
+  const RigAligner& aligner_;
+  StorageOptions storageOptions_;
+  int cameras_;
+  State state_ = State::kCreated;
+
+  // Pools and queues (sized in start()).
+  std::vector<std::unique_ptr<FramePool>> rawPools_;
+  std::vector<std::unique_ptr<FramePool>> alignedPools_;
+  std::vector<std::unique_ptr<SpscQueue<Frame*>>> captureQueues_;
+  std::unique_ptr<SpscQueue<FrameSet>> pairQueue_;
+  std::unique_ptr<SpscQueue<FrameSet>> writeQueue_;
+  std::vector<std::unique_ptr<CameraSink>> sinks_;
+  Wakeup pairingWake_;
+  Wakeup alignWake_;
+  Wakeup writerWake_;
+  Wakeup alignedFreed_;  // an aligned frame went back to its pool
+
+  // Maps: owned by the align thread once running; new ones arrive via mailbox_.
+  std::unique_ptr<MapSet> maps_;
+  std::atomic<MapSet*> mailbox_{nullptr};  // builder -> align (one slot)
+  std::atomic<MapSet*> retired_{nullptr};  // align -> builder, to free off the frame path
+  std::atomic<double> disparityPx_{0.0};
+  std::atomic<int> disparitySource_{0};
+  std::atomic<int> pendingSource_{0};  // source of the map in the mailbox
+  std::atomic<std::uint64_t> mapSwaps_{0};
+
+  // Map-builder requests (control path, not the frame path: a mutex is fine).
+  std::mutex builderMutex_;
+  std::condition_variable builderCv_;
+  std::optional<std::pair<double, DisparitySource>> builderRequest_;
+  bool builderStop_ = false;
+
+  // Storage (writer thread only, except the atomics).
+  std::unique_ptr<SessionWriter> session_;
+  std::atomic<bool> paused_{false};
+  std::atomic<bool> newSessionRequested_{false};
+  mutable std::mutex sessionInfoMutex_;  // guards sessionDir_/lastStorageError_ (control path)
+  std::string sessionDir_;
+  std::string lastStorageError_;
+
+  // Stage lifecycle.
+  std::atomic<bool> stopRequested_{false};
+  std::atomic<bool> sourcesStopped_{false};  // every source's capture thread has ended
+  std::atomic<int> sourcesEnded_{0};
+  std::atomic<bool> pairingDone_{false};
+  std::atomic<bool> alignDone_{false};
+  std::mutex endMutex_;
+  std::condition_variable endCv_;
+  RunOutcome outcome_;
+  std::thread pairingThread_, alignThread_, writerThread_, builderThread_;
+
+  // Counters.
+  std::atomic<std::uint64_t> setsPaired_{0}, setsAligned_{0}, setsNoAlignedBuffer_{0};
+  std::atomic<std::uint64_t> setsWritten_{0}, setsNotStored_{0}, writeErrors_{0}, bytesWritten_{0};
+  std::atomic<std::uint64_t> fullEvents_{0}, freeBytes_{0};
+  std::atomic<int> storageState_{0};
+  std::vector<std::unique_ptr<std::atomic<std::uint64_t>>> unmatched_;
+  LatencyWindow alignTime_;
+  LatencyWindow latency_;
+  std::int64_t startedMonoNs_ = 0;
+};
+
+}  // namespace alignd

@@ -1,0 +1,94 @@
+#include "daemon/remap/remap_plan.h"
+
+#include <algorithm>
+#include <climits>
+
+namespace alignd {
+
+RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size sourceSize,
+                           int elemSize) {
+  CV_Assert(xy.type() == CV_16SC2 && fraction.type() == CV_16UC1 && xy.size() == fraction.size());
+  CV_Assert(elemSize == 1 || elemSize == 2);
+
+  RemapPlan plan;
+  plan.outputSize = xy.size();
+  plan.sourceSize = sourceSize;
+  plan.elemSize = elemSize;
+  plan.blockPx = kWindowBytes / (2 * elemSize);  // one intermediate lane per output pixel
+  plan.chunkPx = kBlocksPerChunk * plan.blockPx;
+  plan.chunksPerRow = plan.outputSize.width / plan.chunkPx;
+  plan.xy = xy.clone();
+  cv::bitwise_and(fraction, cv::Scalar(cv::INTER_TAB_SIZE2 - 1), plan.fraction);
+
+  const int windowPx = kWindowBytes / elemSize;
+  const int maxLx = windowPx - 2;  // both horizontal taps inside the 16-byte window
+  const int width = sourceSize.width;
+  const int height = sourceSize.height;
+  const int rows = plan.outputSize.height;
+  const int cpr = plan.chunksPerRow;
+  const int chunkPx = plan.chunkPx;
+  plan.chunks.resize(static_cast<std::size_t>(rows) * static_cast<std::size_t>(cpr));
+  plan.codes.assign(plan.chunks.size() * static_cast<std::size_t>(chunkPx), kZeroBit);
+
+  for (int y = 0; y < rows; ++y) {
+    const cv::Vec2s* pxy = plan.xy.ptr<cv::Vec2s>(y);
+    const std::uint16_t* pf = plan.fraction.ptr<std::uint16_t>(y);
+    for (int c = 0; c < cpr; ++c) {
+      const std::size_t chunkIndex =
+          static_cast<std::size_t>(y) * static_cast<std::size_t>(cpr) + static_cast<std::size_t>(c);
+      Chunk& chunk = plan.chunks[chunkIndex];
+      std::uint16_t* codes = plan.codes.data() + chunkIndex * static_cast<std::size_t>(chunkPx);
+      const int x0 = c * chunkPx;
+      int minY = INT_MAX, maxY = INT_MIN, minX = INT_MAX, maxX = INT_MIN;
+      bool anyInside = false;
+      bool allOutside = true;
+      std::uint32_t fixup = 0;
+      for (int i = 0; i < chunkPx; ++i) {
+        const int sx = pxy[x0 + i][0];
+        const int sy = pxy[x0 + i][1];
+        const bool outside = sx >= width || sx + 1 < 0 || sy >= height || sy + 1 < 0;
+        const bool inside = sx >= 0 && sx + 1 < width && sy >= 0 && sy + 1 < height;
+        if (inside) {
+          const int rel = sx - plan.blockPx * (i / plan.blockPx);
+          minX = std::min(minX, rel);
+          maxX = std::max(maxX, rel);
+          minY = std::min(minY, sy);
+          maxY = std::max(maxY, sy);
+          anyInside = true;
+          allOutside = false;
+        } else if (!outside) {
+          fixup |= 1u << i;  // a border pixel: some taps inside, some read as 0
+          allOutside = false;
+        }
+      }
+      if (allOutside) {
+        chunk.kind = ChunkKind::kZero;
+        ++plan.zeroChunks;
+        continue;
+      }
+      if (!anyInside || maxY - minY > 1 || maxX - minX > maxLx) {
+        chunk.kind = ChunkKind::kSlow;
+        ++plan.slowChunks;
+        continue;
+      }
+      chunk.kind = ChunkKind::kFast;
+      chunk.srcX = minX;
+      chunk.srcY = minY;
+      chunk.rows = static_cast<std::uint8_t>(maxY > minY ? 3 : 2);
+      chunk.fixupMask = fixup;
+      ++plan.fastChunks;
+      plan.fixupPixels += static_cast<std::size_t>(__builtin_popcount(fixup));
+      for (int i = 0; i < chunkPx; ++i) {
+        const int sx = pxy[x0 + i][0];
+        const int sy = pxy[x0 + i][1];
+        if (!(sx >= 0 && sx + 1 < width && sy >= 0 && sy + 1 < height)) continue;  // stays zero
+        const int lx = sx - plan.blockPx * (i / plan.blockPx) - minX;
+        codes[i] =
+            static_cast<std::uint16_t>(pf[x0 + i] | (sy > minY ? kDyBit : 0) | (lx << kLxShift));
+      }
+    }
+  }
+  return plan;
+}
+
+}  // namespace alignd

@@ -1,0 +1,320 @@
+// Alignment cost per image and per pair, at 1280x1024 and 2048x2048, on one
+// thread and on all: the published path (two float-map cv::remap, then a
+// separate cv::warpAffine shift), alignd's fused path (one fixed-point remap
+// per camera, shift folded into the map) through cv::remap and through the
+// fast kernel, single remaps at 8 and 16 bit, a memcpy of the same bytes as
+// the floor, fresh (first-touch) against pre-faulted output buffers, and map
+// building. Outputs are pre-sized unless the name says "Fresh".
+#include <sys/mman.h>
+
+#include <cstring>
+#include <map>
+#include <memory>
+#include <utility>
+
+#include <benchmark/benchmark.h>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/align/rig_aligner.h"
+#include "daemon/remap/fast_remapper.h"
+#include "daemon/remap/remapper.h"
+#include "tests/bench/bench_common.h"
+
+namespace alignd::bench {
+namespace {
+
+// Everything one image size needs, built once (rendering and map building are
+// not what the alignment benchmarks measure).
+struct Rig {
+  cv::Size size;
+  std::unique_ptr<RigAligner> aligner;
+  std::unique_ptr<MapSet> fused;
+  cv::Mat floatX[2], floatY[2];  // the published path's rectification maps
+  cv::Matx23d shift;             // the published path's separate shift of camera 1
+  cv::Mat src8[2], src16[2];
+  std::unique_ptr<FastRemapper> fast8[2], fast16[2];
+};
+
+const Rig& rig(cv::Size size) {
+  static std::map<std::pair<int, int>, std::unique_ptr<Rig>> cache;
+  auto& slot = cache[{size.width, size.height}];
+  if (slot) return *slot;
+  auto r = std::make_unique<Rig>();
+  r->size = size;
+  auto created = RigAligner::create(benchRig(size));
+  if (!created) {
+    std::fprintf(stderr, "bench rig: %s\n", created.message().c_str());
+    std::abort();
+  }
+  r->aligner = std::make_unique<RigAligner>(std::move(created.value()));
+  r->fused = r->aligner->buildMaps(kBenchDisparityPx);
+  const RigCalibration& cal = r->aligner->calibration();
+  for (int c = 0; c < 2; ++c) {
+    cv::initUndistortRectifyMap(
+        cv::Mat(cal.cameras[c].K), cal.cameras[c].D, cv::Mat(r->aligner->rectRotation(c)),
+        cv::Mat(r->aligner->newCamera(c)), size, CV_32FC1, r->floatX[c], r->floatY[c]);
+    r->src8[c] = groundImage(size, CV_8UC1, 11u + static_cast<unsigned>(c));
+    r->src16[c] = groundImage(size, CV_16UC1, 11u + static_cast<unsigned>(c));
+    const FusedRectifyMap& m = r->fused->maps[static_cast<std::size_t>(c)];
+    r->fast8[c] = std::make_unique<FastRemapper>(RemapSpec{m.xy(), m.fraction(), size, CV_8UC1});
+    r->fast16[c] = std::make_unique<FastRemapper>(RemapSpec{m.xy(), m.fraction(), size, CV_16UC1});
+  }
+  const cv::Vec2d s = r->aligner->shiftPerPixel(1) * kBenchDisparityPx;
+  r->shift = cv::Matx23d(1, 0, s[0], 0, 1, s[1]);
+  slot = std::move(r);
+  return *slot;
+}
+
+cv::Size sizeOf(const benchmark::State& state) {
+  return {static_cast<int>(state.range(0)), static_cast<int>(state.range(1))};
+}
+
+void setCounters(benchmark::State& state, int threads, double pixelsPerIteration) {
+  state.counters["threads"] = threads;
+  state.counters["Mpx/s"] = benchmark::Counter(pixelsPerIteration / 1e6 * state.iterations(),
+                                               benchmark::Counter::kIsRate);
+}
+
+// ---- per pair -------------------------------------------------------------
+
+// The published implementation: rectify both with float maps, then shift
+// camera 1 by the disparity with a second resampling.
+void BM_PairPublished(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  cv::Mat out0(r.size, CV_8UC1), rect1(r.size, CV_8UC1), out1(r.size, CV_8UC1);
+  for (auto _ : state) {
+    cv::remap(r.src8[0], out0, r.floatX[0], r.floatY[0], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    cv::remap(r.src8[1], rect1, r.floatX[1], r.floatY[1], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    cv::warpAffine(rect1, out1, r.shift, r.size, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    benchmark::DoNotOptimize(out1.data);
+  }
+  setCounters(state, threads, 2.0 * r.size.area());
+}
+
+// The published path as a script would run it: every call returns a new image.
+void BM_PairPublishedFresh(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  for (auto _ : state) {
+    cv::Mat out0, rect1, out1;
+    cv::remap(r.src8[0], out0, r.floatX[0], r.floatY[0], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    cv::remap(r.src8[1], rect1, r.floatX[1], r.floatY[1], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    cv::warpAffine(rect1, out1, r.shift, r.size, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    benchmark::DoNotOptimize(out1.data);
+  }
+  setCounters(state, threads, 2.0 * r.size.area());
+}
+
+// alignd's rectified mode: one fixed-point cv::remap per camera (FusedRectifyMap::apply).
+void BM_PairFusedOpenCv(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  cv::Mat out[2] = {cv::Mat(r.size, CV_8UC1), cv::Mat(r.size, CV_8UC1)};
+  for (auto _ : state) {
+    for (int c = 0; c < 2; ++c) {
+      if (!r.fused->maps[static_cast<std::size_t>(c)].apply(r.src8[c], out[c])) {
+        state.SkipWithError("apply failed");
+      }
+    }
+    benchmark::DoNotOptimize(out[1].data);
+  }
+  setCounters(state, threads, 2.0 * r.size.area());
+}
+
+// The same fused maps, output buffers allocated (first-touched) every time.
+void BM_PairFusedOpenCvFresh(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  for (auto _ : state) {
+    cv::Mat out[2] = {cv::Mat(r.size, CV_8UC1), cv::Mat(r.size, CV_8UC1)};
+    for (int c = 0; c < 2; ++c) {
+      if (!r.fused->maps[static_cast<std::size_t>(c)].apply(r.src8[c], out[c])) {
+        state.SkipWithError("apply failed");
+      }
+    }
+    benchmark::DoNotOptimize(out[1].data);
+  }
+  setCounters(state, threads, 2.0 * r.size.area());
+}
+
+// The fused maps through the fast kernel (bit-identical output).
+void BM_PairFusedFast(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  cv::Mat out[2] = {cv::Mat(r.size, CV_8UC1), cv::Mat(r.size, CV_8UC1)};
+  for (auto _ : state) {
+    for (int c = 0; c < 2; ++c) {
+      if (!r.fast8[c]->remap(r.src8[c], out[c])) state.SkipWithError("remap failed");
+    }
+    benchmark::DoNotOptimize(out[1].data);
+  }
+  setCounters(state, threads, 2.0 * r.size.area());
+}
+
+// Reference-geometry mode (one remap per pair): its benchmark goes here when
+// daemon/align offers the mode.
+
+// ---- one image -------------------------------------------------------------
+
+enum class Kernel { kCvFloat, kCvFixed, kFast };
+
+void BM_Remap(benchmark::State& state, Kernel kernel, int type) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  const cv::Mat& src = type == CV_8UC1 ? r.src8[1] : r.src16[1];
+  const FusedRectifyMap& map = r.fused->maps[1];
+  const FastRemapper& fast = type == CV_8UC1 ? *r.fast8[1] : *r.fast16[1];
+  cv::Mat out(r.size, type);
+  for (auto _ : state) {
+    switch (kernel) {
+      case Kernel::kCvFloat:
+        cv::remap(src, out, r.floatX[1], r.floatY[1], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+        break;
+      case Kernel::kCvFixed:
+        cv::remap(src, out, map.xy(), map.fraction(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+        break;
+      case Kernel::kFast:
+        if (!fast.remap(src, out)) state.SkipWithError("remap failed");
+        break;
+    }
+    benchmark::DoNotOptimize(out.data);
+  }
+  setCounters(state, threads, static_cast<double>(r.size.area()));
+  if (kernel == Kernel::kFast) {
+    const RemapPlan& p = fast.plan();
+    state.counters["slow_chunk_%"] =
+        100.0 * static_cast<double>(p.slowChunks) /
+        static_cast<double>(p.fastChunks + p.slowChunks + p.zeroChunks);
+    state.SetLabel(std::string(FastRemapper::simdTarget()));
+  }
+}
+BENCHMARK_CAPTURE(BM_Remap, cvFloat_u8, Kernel::kCvFloat, CV_8UC1)->Apply(sizesAndThreads);
+BENCHMARK_CAPTURE(BM_Remap, cvFixed_u8, Kernel::kCvFixed, CV_8UC1)->Apply(sizesAndThreads);
+BENCHMARK_CAPTURE(BM_Remap, fast_u8, Kernel::kFast, CV_8UC1)->Apply(sizesAndThreads);
+BENCHMARK_CAPTURE(BM_Remap, cvFixed_u16, Kernel::kCvFixed, CV_16UC1)->Apply(sizesAndThreads);
+BENCHMARK_CAPTURE(BM_Remap, fast_u16, Kernel::kFast, CV_16UC1)->Apply(sizesAndThreads);
+
+// The floor: copying the output bytes of one image (one thread).
+void BM_Memcpy(benchmark::State& state, int type) {
+  const Rig& r = rig(sizeOf(state));
+  useThreads(1);
+  const cv::Mat& src = type == CV_8UC1 ? r.src8[1] : r.src16[1];
+  cv::Mat out(r.size, type);
+  const std::size_t bytes = src.total() * src.elemSize();
+  for (auto _ : state) {
+    std::memcpy(out.data, src.data, bytes);
+    benchmark::DoNotOptimize(out.data);
+    benchmark::ClobberMemory();
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(bytes) * state.iterations());
+}
+void memcpySizes(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"w", "h", "threads"})->Args({1280, 1024, 1})->Args({2048, 2048, 1});
+  b->UseRealTime()->Unit(benchmark::kMillisecond);
+}
+BENCHMARK_CAPTURE(BM_Memcpy, u8, CV_8UC1)->Apply(memcpySizes);
+BENCHMARK_CAPTURE(BM_Memcpy, u16, CV_16UC1)->Apply(memcpySizes);
+
+// First touch: a freshly allocated image buffer written once (page faults
+// unless the allocator hands back memory it kept).
+void BM_FirstTouch(benchmark::State& state) {
+  const cv::Size size = sizeOf(state);
+  useThreads(1);
+  for (auto _ : state) {
+    cv::Mat m(size, CV_8UC1);
+    std::memset(m.data, 1, m.total());
+    benchmark::DoNotOptimize(m.data);
+    benchmark::ClobberMemory();
+  }
+}
+BENCHMARK(BM_FirstTouch)->Apply(memcpySizes);
+
+// The same with memory fresh from the kernel every time (mmap/munmap): what a
+// buffer costs when the allocator has returned it to the system, or on its
+// first use; a pre-faulted pool pays this once at start.
+void BM_FirstTouchFreshPages(benchmark::State& state) {
+  const cv::Size size = sizeOf(state);
+  useThreads(1);
+  const std::size_t bytes = static_cast<std::size_t>(size.area());
+  for (auto _ : state) {
+    void* p = ::mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) {
+      state.SkipWithError("mmap failed");
+      break;
+    }
+    std::memset(p, 1, bytes);
+    benchmark::DoNotOptimize(p);
+    benchmark::ClobberMemory();
+    ::munmap(p, bytes);
+  }
+  state.counters["s_per_4k_page"] = benchmark::Counter(
+      static_cast<double>(state.iterations()) * static_cast<double>((bytes + 4095) / 4096),
+      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_FirstTouchFreshPages)->Apply(memcpySizes);
+
+// ---- map building (off the frame path: a new disparity) --------------------
+
+// Both cameras' fused fixed-point maps (RigAligner::buildMaps, includes the
+// valid-rectangle search).
+void BM_BuildFusedMaps(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  double d = kBenchDisparityPx;
+  for (auto _ : state) {
+    auto maps = r.aligner->buildMaps(d);
+    if (!maps) state.SkipWithError("buildMaps failed");
+    benchmark::DoNotOptimize(maps.get());
+    d += 0.01;
+  }
+  state.counters["threads"] = threads;
+}
+
+// The fast kernel's plans for both cameras, from fused maps already built.
+void BM_BuildFastPlans(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  for (auto _ : state) {
+    for (int c = 0; c < 2; ++c) {
+      const FusedRectifyMap& m = r.fused->maps[static_cast<std::size_t>(c)];
+      auto made = makeRemapper("fast", {m.xy(), m.fraction(), r.size, CV_8UC1});
+      if (!made) state.SkipWithError("makeRemapper failed");
+      benchmark::DoNotOptimize(made.value().get());
+    }
+  }
+  state.counters["threads"] = threads;
+}
+
+// The published path's float maps for both cameras.
+void BM_BuildPublishedMaps(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  const RigCalibration& cal = r.aligner->calibration();
+  for (auto _ : state) {
+    cv::Mat x, y;
+    for (int c = 0; c < 2; ++c) {
+      cv::initUndistortRectifyMap(cv::Mat(cal.cameras[c].K), cal.cameras[c].D,
+                                  cv::Mat(r.aligner->rectRotation(c)),
+                                  cv::Mat(r.aligner->newCamera(c)), r.size, CV_32FC1, x, y);
+    }
+    benchmark::DoNotOptimize(x.data);
+  }
+  state.counters["threads"] = threads;
+}
+
+BENCHMARK(BM_PairPublished)->Apply(sizesAndThreads);
+BENCHMARK(BM_PairPublishedFresh)->Apply(sizesAndThreads);
+BENCHMARK(BM_PairFusedOpenCv)->Apply(sizesAndThreads);
+BENCHMARK(BM_PairFusedOpenCvFresh)->Apply(sizesAndThreads);
+BENCHMARK(BM_PairFusedFast)->Apply(sizesAndThreads);
+BENCHMARK(BM_BuildFusedMaps)->Apply(sizesAndThreads);
+BENCHMARK(BM_BuildFastPlans)->Apply(sizesAndThreads);
+BENCHMARK(BM_BuildPublishedMaps)->Apply(sizesAndThreads);
+
+// Disparity estimation and quality scoring: see tests/bench/CMakeLists.txt.
+
+}  // namespace
+}  // namespace alignd::bench

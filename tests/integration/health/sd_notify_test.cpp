@@ -1,0 +1,154 @@
+// The test plays systemd's part: its own NOTIFY_SOCKET (a datagram socket)
+// and WATCHDOG_USEC for the built alignd, which replays a flight whose
+// recorded timestamps have a 4 s hole: the sources deliver nothing for 4 s,
+// as stalled cameras would.
+#include <poll.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "tests/integration/health/daemon_support.h"
+
+namespace alignd {
+namespace {
+
+using test::TempDir;
+
+// A bound AF_UNIX datagram socket: what systemd listens on.
+class NotifySocket {
+ public:
+  explicit NotifySocket(const std::filesystem::path& path) : path_(path) {
+    fd_ = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    std::strncpy(addr.sun_path, path.c_str(), sizeof(addr.sun_path) - 1);
+    bound_ = fd_ >= 0 && bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0;
+  }
+  ~NotifySocket() {
+    if (fd_ >= 0) close(fd_);
+  }
+  bool bound() const { return bound_; }
+  // Every message that arrives within waitMs (one datagram may carry several
+  // newline-separated assignments; they are split).
+  std::vector<std::string> receive(int waitMs) {
+    std::vector<std::string> out;
+    pollfd p{fd_, POLLIN, 0};
+    if (poll(&p, 1, waitMs) != 1) return out;
+    char buf[4096];
+    const ssize_t n = recv(fd_, buf, sizeof buf, 0);
+    if (n <= 0) return out;
+    std::string text(buf, static_cast<std::size_t>(n));
+    std::size_t start = 0;
+    while (start < text.size()) {
+      std::size_t nl = text.find('\n', start);
+      if (nl == std::string::npos) nl = text.size();
+      if (nl > start) out.push_back(text.substr(start, nl - start));
+      start = nl + 1;
+    }
+    return out;
+  }
+
+ private:
+  std::filesystem::path path_;
+  int fd_ = -1;
+  bool bound_ = false;
+};
+
+bool startsWith(const std::string& s, const char* prefix) {
+  return s.rfind(prefix, 0) == 0;
+}
+
+TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
+  TempDir dir;
+  std::string log;
+  const test::Flight rendered = test::renderFlight(dir.path(), log);
+  ASSERT_FALSE(rendered.calibration.empty()) << log;
+
+  // 20 frames at 10 FPS, a 4 s hole, then 600 more at 10 FPS (the test ends
+  // the run with SIGTERM long before).
+  constexpr int kBefore = 20;
+  constexpr int kFrames = 620;
+  std::vector<std::int64_t> ts;
+  const std::int64_t t0 = 1'767'225'600'000'000'000;
+  for (int i = 0; i < kFrames; ++i) {
+    ts.push_back(t0 + std::int64_t{i} * 100'000'000 + (i >= kBefore ? 4'000'000'000 : 0));
+  }
+  const test::Flight flight = test::cycledFlight(rendered, dir.path() / "flight", kFrames, ts);
+
+  const auto notifyPath = dir.path() / "notify.sock";
+  NotifySocket notify(notifyPath);
+  ASSERT_TRUE(notify.bound());
+  test::Daemon d(dir.path(), flight, {"--disparity", "15"},
+                 {{"NOTIFY_SOCKET", notifyPath.string()}, {"WATCHDOG_USEC", "1000000"}});
+  ASSERT_GT(d.pid(), 0);
+
+  // Collect until pings have resumed after the hole for a while, then SIGTERM
+  // and collect to the end.
+  std::vector<std::string> messages;
+  bool sawStall = false;
+  int pingsAfterStall = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (pingsAfterStall < 4 && std::chrono::steady_clock::now() < deadline) {
+    for (auto& m : notify.receive(200)) {
+      if (startsWith(m, "STATUS=degraded") && m.find("no frame set written") != std::string::npos) {
+        sawStall = true;
+      }
+      if (sawStall && m == "WATCHDOG=1") ++pingsAfterStall;
+      messages.push_back(std::move(m));
+    }
+    if (waitpid(d.pid(), nullptr, WNOHANG) == d.pid()) break;
+  }
+  ASSERT_EQ(pingsAfterStall, 4) << "pings did not resume after the hole; stderr:\n"
+                                << d.stderrText();
+  EXPECT_EQ(d.terminate(), 0) << d.stderrText();
+  for (auto batch = notify.receive(500); !batch.empty(); batch = notify.receive(500)) {
+    for (auto& m : batch) messages.push_back(std::move(m));
+  }
+
+  std::string all;
+  for (const auto& m : messages) all += m + "\n";
+  SCOPED_TRACE(all);
+
+  // READY=1 once, after a STATUS=, before any WATCHDOG=1.
+  const auto ready = std::find(messages.begin(), messages.end(), "READY=1");
+  ASSERT_NE(ready, messages.end());
+  EXPECT_EQ(std::count(messages.begin(), messages.end(), "READY=1"), 1);
+  EXPECT_TRUE(std::any_of(messages.begin(), ready,
+                          [](const std::string& m) { return startsWith(m, "STATUS="); }));
+  EXPECT_TRUE(std::none_of(messages.begin(), ready,
+                           [](const std::string& m) { return m == "WATCHDOG=1"; }));
+
+  // Pings while the first 20 sets flow.
+  const auto stall = std::find_if(messages.begin(), messages.end(), [](const std::string& m) {
+    return startsWith(m, "STATUS=degraded") && m.find("no frame set written") != std::string::npos;
+  });
+  ASSERT_NE(stall, messages.end());
+  EXPECT_GE(std::count(ready, stall, "WATCHDOG=1"), 2);
+
+  // None from the stall until the status says the sets flow again.
+  const auto recovered = std::find_if(stall, messages.end(), [](const std::string& m) {
+    return startsWith(m, "STATUS=") && !startsWith(m, "STATUS=degraded");
+  });
+  ASSERT_NE(recovered, messages.end());
+  EXPECT_TRUE(startsWith(*recovered, "STATUS=running")) << *recovered;
+  EXPECT_EQ(std::count(stall, recovered, "WATCHDOG=1"), 0);
+  EXPECT_GE(std::count(recovered, messages.end(), "WATCHDOG=1"), 4);
+
+  // SIGTERM: STOPPING=1, and nothing claims readiness after it.
+  const auto stopping = std::find(messages.begin(), messages.end(), "STOPPING=1");
+  ASSERT_NE(stopping, messages.end());
+  EXPECT_GT(stopping, recovered);
+  EXPECT_EQ(std::count(stopping, messages.end(), "READY=1"), 0);
+  EXPECT_NE(d.stderrText().find("SIGTERM"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace alignd

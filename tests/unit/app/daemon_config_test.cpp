@@ -1,0 +1,102 @@
+#include "daemon/app/daemon_config.h"
+
+#include <fstream>
+#include <string>
+
+#include <gtest/gtest.h>
+
+namespace alignd {
+namespace {
+
+const char* kGood = R"(
+calibration: cal.yml
+cameras:
+  - source: replay
+    replay: {path: cam0}
+  - source: replay
+    replay: {path: cam1}
+disparity: {mode: altitude, altitude_m: 80}
+storage: {root: out, format: tiff}
+)";
+
+Result<DaemonConfig> parse(const std::string& text) { return parseDaemonConfig(text, "test.yaml", "/base"); }
+
+// Replaces the first occurrence of `from` in the good config.
+std::string with(const std::string& from, const std::string& to) {
+  std::string s = kGood;
+  const auto pos = s.find(from);
+  EXPECT_NE(pos, std::string::npos) << from;
+  return s.replace(pos, from.size(), to);
+}
+
+TEST(DaemonConfig, GoodConfigParsesWithDefaults) {
+  auto c = parse(kGood);
+  ASSERT_TRUE(c) << c.message();
+  EXPECT_EQ(c->calibration, "/base/cal.yml");
+  ASSERT_EQ(c->cameras.size(), 2u);
+  EXPECT_EQ(c->cameras[1].source, "replay");
+  EXPECT_EQ(c->disparity.mode, DisparityConfig::Mode::kAltitude);
+  EXPECT_DOUBLE_EQ(c->disparity.altitudeM, 80.0);
+  EXPECT_EQ(c->storage.root, "/base/out");
+  EXPECT_EQ(c->storage.format, ImageFormat::kTiff);
+  EXPECT_EQ(c->storage.cameras, 2);
+  EXPECT_EQ(c->pipeline.overflow, OverflowPolicy::kBlock);  // all replay
+  EXPECT_EQ(c->socketPath, "/run/alignd/alignd.sock");
+}
+
+TEST(DaemonConfig, TheShippedExampleParses) {
+  std::ifstream in(std::string(ALIGND_SOURCE_DIR) + "/config/alignd.yaml");
+  ASSERT_TRUE(in);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  auto c = parse(text);
+  EXPECT_TRUE(c) << c.message();
+}
+
+struct BadCase {
+  std::string from, to, field, reason;
+};
+
+class DaemonConfigBad : public ::testing::TestWithParam<BadCase> {};
+
+TEST_P(DaemonConfigBad, IsRejectedNamingTheFieldAndReason) {
+  const BadCase& b = GetParam();
+  auto c = parse(with(b.from, b.to));
+  ASSERT_FALSE(c) << "accepted: " << with(b.from, b.to);
+  EXPECT_NE(c.message().find("test.yaml"), std::string::npos) << c.message();
+  EXPECT_NE(c.message().find("'" + b.field + "'"), std::string::npos) << c.message();
+  EXPECT_NE(c.message().find(b.reason), std::string::npos) << c.message();
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    EachField, DaemonConfigBad,
+    ::testing::Values(
+        BadCase{"calibration: cal.yml\n", "", "calibration", "missing"},
+        BadCase{"format: tiff", "format: jpg", "storage.format", "expected one of pgm, tiff, png"},
+        BadCase{"altitude_m: 80", "altitude_m: high", "disparity.altitude_m", "expected a number"},
+        BadCase{"altitude_m: 80", "altitude_m: -5", "disparity.altitude_m", "must be within"},
+        BadCase{"mode: altitude, altitude_m: 80", "mode: altitude", "disparity.altitude_m", "missing"},
+        BadCase{"mode: altitude", "mode: guess", "disparity.mode", "expected one of fixed, altitude"},
+        BadCase{"storage: {", "storage: {colour: red, ", "storage.colour", "unknown key"},
+        BadCase{"disparity:", "disparty:", "disparty", "unknown key"},
+        BadCase{"- source: replay\n    replay: {path: cam1}", "- source: webcam\n    replay: {path: cam1}",
+                "cameras[1].source", "expected one of replay, aravis, v4l2"},
+        BadCase{"  - source: replay\n    replay: {path: cam1}\n", "", "cameras", "at least 2"},
+        BadCase{"storage: {root: out, format: tiff}", "storage: [1, 2]", "storage", "expected a mapping"},
+        BadCase{"storage: {root: out, format: tiff}",
+                "storage: {root: out}\npipeline: {queue_depth: 0}", "pipeline.queue_depth", "must be within"},
+        BadCase{"storage: {root: out, format: tiff}",
+                "storage: {root: out}\npipeline: {overflow: sometimes}", "pipeline.overflow", "expected one of"},
+        BadCase{"storage: {root: out, format: tiff}", "storage: {root: out, png_level: 12}",
+                "storage.png_level", "must be within"}));
+
+TEST(DaemonConfig, NotYamlAndMissingFileAreClearErrors) {
+  auto c = parse("cameras: [unclosed");
+  ASSERT_FALSE(c);
+  EXPECT_NE(c.message().find("not valid YAML"), std::string::npos) << c.message();
+  auto m = loadDaemonConfig("/nonexistent/alignd.yaml");
+  ASSERT_FALSE(m);
+  EXPECT_NE(m.message().find("/nonexistent/alignd.yaml"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace alignd

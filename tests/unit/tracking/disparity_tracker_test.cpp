@@ -1,0 +1,380 @@
+#include "daemon/align/disparity_tracker.h"
+
+#include <cmath>
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/align/rig_aligner.h"
+#include "tools/simulate/ground_scene.h"
+#include "tools/simulate/ground_truth.h"
+#include "tools/simulate/ray_caster.h"
+#include "tools/simulate/reference_rig.h"
+
+namespace alignd {
+namespace {
+
+// A band-limited texture (a sum of random plane waves, wavelengths 3-120 px)
+// evaluated at x - shiftX(x, y): an exact sub-pixel shift with no
+// interpolation, plus Gaussian noise of `noise` DN.
+struct Texture {
+  struct Wave {
+    double kx, ky, phase, amp;
+  };
+  std::vector<Wave> waves;
+  explicit Texture(std::uint64_t seed, double contrast = 1.0) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    for (int i = 0; i < 80; ++i) {
+      const double wavelength = 3.0 * std::pow(40.0, u(rng));
+      const double angle = u(rng) * CV_PI;
+      const double k = 2.0 * CV_PI / wavelength;
+      waves.push_back({k * std::cos(angle), k * std::sin(angle), u(rng) * 2.0 * CV_PI,
+                       contrast * 6.0 * std::sqrt(wavelength / 10.0)});
+    }
+  }
+  template <typename ShiftFn>
+  cv::Mat render(cv::Size size, ShiftFn shiftX, double noise, std::uint64_t noiseSeed) const {
+    cv::Mat out(size, CV_8UC1);
+    std::mt19937_64 rng(noiseSeed);
+    std::normal_distribution<double> n(0.0, 1.0);
+    for (int y = 0; y < size.height; ++y) {
+      for (int x = 0; x < size.width; ++x) {
+        const double xs = x - shiftX(x, y);
+        double v = 128.0;
+        for (const Wave& w : waves) v += w.amp * std::sin(w.kx * xs + w.ky * y + w.phase);
+        v += noise * n(rng);
+        out.at<std::uint8_t>(y, x) = cv::saturate_cast<std::uint8_t>(v);
+      }
+    }
+    return out;
+  }
+};
+
+const cv::Size kSize(640, 512);
+const cv::Rect kOverlap(12, 10, 616, 490);
+
+DisparityTracker makeTracker(const TrackerOptions& o = {}, double initial = 0.0) {
+  Result<DisparityTracker> t = DisparityTracker::create(o, kSize, CV_8UC1, {1.0, 0.0}, initial);
+  EXPECT_TRUE(t) << t.message();
+  return std::move(t).value();
+}
+
+// other(x) = ref(x - s): the other camera's content moved right by s, i.e.
+// the disparity in use is s larger than the true one: residual = -s.
+TEST(DisparityTracker, RecoversKnownSubPixelShift) {
+  const Texture tex(7);
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 1);
+  for (double s : {-2.6, -0.73, -0.25, 0.0, 0.18, 0.5, 1.37, 3.9}) {
+    SCOPED_TRACE("shift " + std::to_string(s));
+    const cv::Mat other = tex.render(
+        kSize, [s](int, int) { return s; }, 1.0, 2);
+    DisparityTracker tracker = makeTracker();
+    const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 10.0);
+    ASSERT_TRUE(m.valid);
+    EXPECT_NEAR(m.residualPx, -s, 0.05);
+    EXPECT_NEAR(m.disparityPx, 10.0 - s, 0.05);
+    EXPECT_EQ(m.confidentTiles, m.tiles);
+    EXPECT_GT(m.confidence, 0.3);
+  }
+}
+
+TEST(DisparityTracker, AccurateAtEveryDownscaleAndBand) {
+  const Texture tex(11);
+  const double s = 0.62;
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 3);
+  const cv::Mat other = tex.render(
+      kSize, [s](int, int) { return s; }, 1.0, 4);
+  for (int k : {1, 2, 4}) {
+    for (double band : {0.5, 1.0}) {
+      SCOPED_TRACE("downscale " + std::to_string(k) + " band " + std::to_string(band));
+      TrackerOptions o;
+      o.downscale = k;
+      o.band = band;
+      o.tileSize = k == 4 ? 32 : 64;
+      DisparityTracker tracker = makeTracker(o);
+      const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 0.0);
+      ASSERT_TRUE(m.valid);
+      EXPECT_NEAR(m.residualPx, -s, 0.05);
+    }
+  }
+}
+
+// Raised objects are closer: larger true disparity, so their content in the
+// other camera lies further left once aligned for the ground (other(x) =
+// ref(x + extra)). 30 % of the width in three strips.
+TEST(DisparityTracker, FollowsTheGroundWhenThirtyPercentIsRaised) {
+  const Texture tex(5);
+  const double ground = 0.4;  // disparity in use 0.4 px too large for the ground
+  const double raised = 2.5;  // trees: 2.5 px more disparity than the ground
+  auto inTree = [](int x) {
+    return (x >= 60 && x < 124) || (x >= 300 && x < 364) || (x >= 500 && x < 564);
+  };
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 5);
+  const cv::Mat other = tex.render(
+      kSize, [&](int x, int) { return inTree(x) ? ground - raised : ground; }, 1.0, 6);
+  TrackerOptions o;
+  o.downscale = 1;
+  DisparityTracker tracker = makeTracker(o);
+  const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 20.0);
+  ASSERT_TRUE(m.valid);
+  EXPECT_NEAR(m.residualPx, -ground, 0.05);
+  EXPECT_LT(m.groundTiles, m.confidentTiles);  // the raised tiles were seen and left out
+  EXPECT_GE(m.groundTiles, m.confidentTiles / 2);
+}
+
+TEST(DisparityTracker, RejectsTexturelessInput) {
+  const Texture flat(3, 0.0);  // no waves: 128 plus noise
+  const cv::Mat ref = flat.render(
+      kSize, [](int, int) { return 0.0; }, 0.5, 7);
+  const cv::Mat other = flat.render(
+      kSize, [](int, int) { return 0.0; }, 0.5, 8);
+  DisparityTracker tracker = makeTracker();
+  const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 5.0);
+  EXPECT_FALSE(m.valid);
+  EXPECT_GT(m.tiles, 0);
+  EXPECT_EQ(m.confidentTiles, 0);
+  // Pure noise with texture above the floor: the correlation peak is weak.
+  const cv::Mat noisyA = flat.render(
+      kSize, [](int, int) { return 0.0; }, 8.0, 9);
+  const cv::Mat noisyB = flat.render(
+      kSize, [](int, int) { return 0.0; }, 8.0, 10);
+  const DisparityMeasurement n = tracker.measure(noisyA, noisyB, kOverlap, 5.0);
+  EXPECT_FALSE(n.valid);
+  EXPECT_EQ(n.confidentTiles, 0);
+  const DisparityTracker::Update u = tracker.update(noisyA, noisyB, kOverlap, 5.0, 0);
+  EXPECT_FALSE(u.changed);
+  EXPECT_DOUBLE_EQ(u.newDisparityPx, 0.0);
+}
+
+TEST(DisparityTracker, RejectsImagesOfTheWrongSizeOrType) {
+  DisparityTracker tracker = makeTracker();
+  const cv::Mat ref(kSize, CV_8UC1, cv::Scalar(0));
+  EXPECT_FALSE(tracker.measure(ref, cv::Mat(kSize, CV_16UC1), kOverlap, 0.0).valid);
+  EXPECT_FALSE(tracker.measure(ref, cv::Mat(320, 256, CV_8UC1), kOverlap, 0.0).valid);
+}
+
+TEST(DisparityTracker, OptionsAreValidatedByField) {
+  TrackerOptions o;
+  o.downscale = 3;
+  Status s = validateTrackerOptions(o);
+  ASSERT_FALSE(s);
+  EXPECT_NE(s.message().find("'downscale'"), std::string::npos) << s.message();
+  o = {};
+  o.tileSize = 48;
+  EXPECT_NE(validateTrackerOptions(o).message().find("'tile_size'"), std::string::npos);
+  o = {};
+  o.maxRatePxPerS = 0.0;
+  EXPECT_NE(validateTrackerOptions(o).message().find("'max_rate_px_per_s'"), std::string::npos);
+  o = {};
+  o.band = 1.5;
+  EXPECT_FALSE(DisparityTracker::create(o, kSize, CV_8UC1, {1, 0}, 0.0));
+  EXPECT_FALSE(DisparityTracker::create({}, cv::Size(64, 64), CV_8UC1, {1, 0}, 0.0));
+  EXPECT_FALSE(DisparityTracker::create({}, kSize, CV_8UC1, {0, 0}, 0.0));
+  EXPECT_TRUE(DisparityTracker::create({}, kSize, CV_16UC1, {0, 1}, 0.0));
+}
+
+TEST(DisparityTracker, FitsADisparityPlane) {
+  const Texture tex(13);
+  // True residual varies across the image: s(x, y) = 0.3 + 0.002·x - 0.001·y.
+  auto shift = [](int x, int y) { return 0.3 + 0.002 * x - 0.001 * y; };
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 11);
+  const cv::Mat other = tex.render(kSize, shift, 1.0, 12);
+  TrackerOptions o;
+  o.fitPlane = true;
+  o.band = 1.0;
+  o.groundClusterPx = 1.0;
+  DisparityTracker tracker = makeTracker(o);
+  const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 10.0);
+  ASSERT_TRUE(m.valid);
+  ASSERT_TRUE(m.plane.valid);
+  EXPECT_NEAR(m.plane.b, -0.002, 2e-4);
+  EXPECT_NEAR(m.plane.c, 0.001, 2e-4);
+  for (cv::Point p : {cv::Point(100, 100), cv::Point(540, 400), cv::Point(320, 256)}) {
+    EXPECT_NEAR(m.plane.at(p.x, p.y), 10.0 - shift(p.x, p.y), 0.08) << p;
+  }
+}
+
+// --- the time filter --------------------------------------------------------
+
+constexpr std::int64_t kSecond = 1'000'000'000;
+
+TEST(DisparityFilter, ConvergesOnNoisyMeasurements) {
+  DisparityFilter f(5, 3.0, 5.0);
+  std::mt19937_64 rng(1);
+  std::normal_distribution<double> noise(0.0, 0.03);
+  EXPECT_FALSE(f.ready());
+  for (int i = 0; i < 30; ++i) {
+    f.push(12.0 + noise(rng), i * kSecond / 5);
+    if (i < 2) {
+      EXPECT_FALSE(f.ready());
+    } else {
+      ASSERT_TRUE(f.ready());
+      EXPECT_NEAR(f.value(), 12.0, 0.1);
+    }
+  }
+}
+
+TEST(DisparityFilter, RejectsASpike) {
+  DisparityFilter f(5, 3.0, 100.0);
+  for (int i = 0; i < 6; ++i) EXPECT_TRUE(f.push(8.0 + 0.01 * (i % 2), i * kSecond));
+  EXPECT_FALSE(f.push(14.0, 6 * kSecond));
+  EXPECT_NEAR(f.value(), 8.0, 0.02);
+  EXPECT_TRUE(f.push(8.01, 7 * kSecond));
+  EXPECT_NEAR(f.value(), 8.01, 1e-9);
+}
+
+TEST(DisparityFilter, RateLimitsAStep) {
+  const double rate = 2.0;
+  DisparityFilter f(3, 3.0, rate);
+  std::int64_t t = 0;
+  for (int i = 0; i < 3; ++i, t += kSecond) f.push(10.0, t);
+  ASSERT_TRUE(f.ready());
+  EXPECT_DOUBLE_EQ(f.value(), 10.0);
+  double previous = f.value();
+  int steps = 0;
+  while (f.value() < 20.0 - 1e-9 && steps < 20) {
+    f.push(20.0, t);
+    t += kSecond / 2;  // 0.5 s apart: at most 1 px per measurement
+    EXPECT_LE(f.value() - previous, rate * 0.5 + 1e-9);
+    EXPECT_GE(f.value(), previous);
+    previous = f.value();
+    ++steps;
+  }
+  EXPECT_NEAR(f.value(), 20.0, 1e-9);
+  // Two measurements for the window to follow, then 10 px at 1 px each.
+  EXPECT_EQ(steps, 11);
+}
+
+TEST(DisparityTracker, ReportsANewDisparityOnlyBeyondTheThreshold) {
+  const Texture tex(17);
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 13);
+  const cv::Mat same = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 14);
+  const cv::Mat off = tex.render(
+      kSize, [](int, int) { return -0.35; }, 1.0, 15);
+  TrackerOptions o;
+  o.window = 3;
+  DisparityTracker tracker = makeTracker(o, 15.0);
+  std::int64_t t = 0;
+  // In use 15.0 and right: never changes.
+  for (int i = 0; i < 5; ++i, t += kSecond) {
+    const DisparityTracker::Update u = tracker.update(ref, same, kOverlap, 15.0, t);
+    EXPECT_TRUE(u.measurement.valid);
+    EXPECT_FALSE(u.changed);
+    EXPECT_DOUBLE_EQ(u.newDisparityPx, 15.0);
+  }
+  // The ground moved closer: 0.35 px more disparity. Reported once the window
+  // follows, and not again while the maps are being rebuilt.
+  int changes = 0;
+  for (int i = 0; i < 6; ++i, t += kSecond) {
+    const DisparityTracker::Update u = tracker.update(ref, off, kOverlap, 15.0, t);
+    if (u.changed) {
+      ++changes;
+      EXPECT_NEAR(u.newDisparityPx, 15.35, 0.05);
+    }
+  }
+  EXPECT_EQ(changes, 1);
+  EXPECT_NEAR(tracker.requested(), 15.35, 0.05);
+  EXPECT_TRUE(tracker.due(0));
+  EXPECT_FALSE(tracker.due(1));
+  EXPECT_TRUE(tracker.due(2));
+}
+
+// --- against the simulator, through the real fused maps --------------------
+
+class SimulatedPair : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    rig_ = new RigCalibration(sim::referenceRig(kSize));
+    caster_ = new sim::RayCaster(*rig_, 2);
+  }
+  static void TearDownTestSuite() {
+    delete caster_;
+    delete rig_;
+  }
+  // Renders both cameras at `altitude` over `scene` and aligns them with maps
+  // at disparity `inUse`.
+  static void alignedPair(const RigAligner& aligner, const sim::GroundScene& scene,
+                          const sim::RigPose& pose, double inUse, cv::Mat* ref, cv::Mat* other,
+                          cv::Rect* overlap) {
+    sim::RenderSettings settings;
+    settings.noiseSigmaDn = 1.0;
+    settings.noiseSeed = 3;
+    settings.response = {sim::CameraResponse{1.0, 0.0}, sim::CameraResponse{1.03, 2.0}};
+    const cv::Mat raw0 = caster_->renderGround(0, pose, scene, settings, 1);
+    const cv::Mat raw1 = caster_->renderGround(1, pose, scene, settings, 1);
+    std::unique_ptr<MapSet> maps = aligner.buildMaps(inUse);
+    ASSERT_TRUE(maps);
+    ref->create(kSize, CV_8UC1);
+    other->create(kSize, CV_8UC1);
+    ASSERT_TRUE(maps->maps[0].apply(raw0, *ref));
+    ASSERT_TRUE(maps->maps[1].apply(raw1, *other));
+    *overlap = maps->validOverlap;
+  }
+  static RigCalibration* rig_;
+  static sim::RayCaster* caster_;
+};
+RigCalibration* SimulatedPair::rig_ = nullptr;
+sim::RayCaster* SimulatedPair::caster_ = nullptr;
+
+TEST_F(SimulatedPair, RecoversTheDisparityErrorOfFlatGround) {
+  Result<RigAligner> aligner = RigAligner::create(*rig_);
+  ASSERT_TRUE(aligner) << aligner.message();
+  const sim::GroundScene scene(21);
+  const sim::RigPose pose = sim::RigPose::nadir(0.0, 0.0, 80.0, 0.4, -0.3, 0.2);
+  const double truth = sim::trueDisparity(aligner.value(), sim::groundPlaneInCam0(pose));
+  ASSERT_GT(truth, 10.0);
+  for (double error : {-1.3, 0.42}) {
+    SCOPED_TRACE("error " + std::to_string(error));
+    cv::Mat ref, other;
+    cv::Rect overlap;
+    alignedPair(aligner.value(), scene, pose, truth + error, &ref, &other, &overlap);
+    Result<DisparityTracker> tracker =
+        DisparityTracker::create({}, kSize, CV_8UC1, aligner->shiftPerPixel(1), truth + error);
+    ASSERT_TRUE(tracker);
+    const DisparityMeasurement m = tracker->measure(ref, other, overlap, truth + error);
+    ASSERT_TRUE(m.valid);
+    EXPECT_NEAR(m.disparityPx, truth, 0.05);
+    EXPECT_NEAR(m.residualPx, -error, 0.05);
+    EXPECT_EQ(m.confidentTiles, m.tiles) << "median peak energy " << m.confidence;
+  }
+}
+
+TEST_F(SimulatedPair, FollowsTheGroundUnderATree) {
+  Result<RigAligner> aligner = RigAligner::create(*rig_);
+  ASSERT_TRUE(aligner) << aligner.message();
+  // A 15 m tree of 1.4 m radius at the side of a 5.4 m x 4.3 m footprint.
+  const sim::GroundScene scene(22, {sim::Tree{{1.2, 0.3}, 1.4, 15.0}});
+  const sim::RigPose pose = sim::RigPose::nadir(0.0, 0.0, 80.0);
+  const cv::Mat mask = caster_->groundMask(0, pose, scene);
+  const double raised = 1.0 - cv::countNonZero(mask) / static_cast<double>(mask.total());
+  ASSERT_GT(raised, 0.2);
+  ASSERT_LT(raised, 0.45);
+  const double truth = sim::trueDisparity(aligner.value(), sim::groundPlaneInCam0(pose));
+  const double inUse = truth - 0.3;
+  cv::Mat ref, other;
+  cv::Rect overlap;
+  alignedPair(aligner.value(), scene, pose, inUse, &ref, &other, &overlap);
+  TrackerOptions o;
+  o.band = 1.0;
+  Result<DisparityTracker> tracker =
+      DisparityTracker::create(o, kSize, CV_8UC1, aligner->shiftPerPixel(1), inUse);
+  ASSERT_TRUE(tracker);
+  const DisparityMeasurement m = tracker->measure(ref, other, overlap, inUse);
+  ASSERT_TRUE(m.valid);
+  EXPECT_NEAR(m.disparityPx, truth, 0.05) << "raised fraction " << raised;
+  EXPECT_LT(m.groundTiles, m.confidentTiles);  // tiles on the tree were left out
+}
+
+}  // namespace
+}  // namespace alignd
