@@ -18,8 +18,17 @@ function(alignd_add_gtest name)
   if(NOT ARG_TIMEOUT)
     set(ARG_TIMEOUT 300)
   endif()
-  gtest_discover_tests(${name} PROPERTIES LABELS "${ARG_LABELS}" TIMEOUT ${ARG_TIMEOUT}
+  gtest_discover_tests(${name} PROPERTIES TIMEOUT ${ARG_TIMEOUT} TEST_LIST ${name}_TESTS
                        DISCOVERY_TIMEOUT 60)
+  # gtest_discover_tests cannot pass a list-valued property (every label but
+  # the first is lost), so the labels are set by a script ctest runs after the
+  # discovered tests are defined.
+  set(label_script "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
+  file(WRITE "${label_script}"
+       "foreach(t IN LISTS ${name}_TESTS)\n"
+       "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"${ARG_LABELS}\")\n"
+       "endforeach()\n")
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${label_script}")
 endfunction()
 
 add_subdirectory(support)

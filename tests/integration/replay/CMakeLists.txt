@@ -2,6 +2,6 @@
 alignd_add_gtest(test_replay_e2e
   SOURCES replay_e2e_test.cpp
   LIBS alignd::storage alignd::test_support opencv_imgcodecs
-  LABELS "integration"
+  LABELS "integration;threads"
   TIMEOUT 600)
 add_dependencies(test_replay_e2e alignd alignd-simulate)

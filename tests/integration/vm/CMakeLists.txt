@@ -15,6 +15,6 @@ if(TARGET alignd_driver_v4l2 AND TARGET alignd_driver_gpio)
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run_vm_test.sh
                    --binary $<TARGET_FILE:vm_driver_test>
                    --work-dir ${PROJECT_BINARY_DIR}/vm-cache --timeout 600)
-  set_tests_properties(vm_drivers PROPERTIES LABELS integration SKIP_RETURN_CODE 77
+  set_tests_properties(vm_drivers PROPERTIES LABELS "integration;vm" SKIP_RETURN_CODE 77
                        TIMEOUT 900)
 endif()
