@@ -1,7 +1,15 @@
 # Replay end to end: the real alignd and alignd-simulate binaries, real files.
 alignd_add_gtest(test_replay_e2e
   SOURCES replay_e2e_test.cpp
-  LIBS alignd::storage alignd::test_support opencv_imgcodecs
+  LIBS alignd::storage alignd::test_support opencv_imgcodecs nlohmann_json::nlohmann_json
   LABELS "integration;threads"
   TIMEOUT 600)
-add_dependencies(test_replay_e2e alignd alignd-simulate)
+add_dependencies(test_replay_e2e alignd alignd-simulate alignd-eval)
+
+# Disparity tracking and per-set quality end to end (climbing flight, real alignd-eval).
+alignd_add_gtest(test_tracking_e2e
+  SOURCES tracking_e2e_test.cpp
+  LIBS alignd::storage alignd::test_support nlohmann_json::nlohmann_json
+  LABELS "integration"
+  TIMEOUT 600)
+add_dependencies(test_tracking_e2e alignd alignd-simulate alignd-eval)

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
+
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
@@ -89,6 +91,46 @@ TEST(ReplayEndToEnd, WritesEveryPairAndAnIndexThatMatchesTheFiles) {
     if (e.path().parent_path().filename().string().rfind("cam", 0) == 0) ++frameFiles;
   }
   EXPECT_EQ(frameFiles, static_cast<std::size_t>(2 * kFrames));
+}
+
+// The aligned pairs against the simulator's ground truth, measured by the
+// real alignd-eval (flat ground at 80 m, alignd told the same altitude).
+TEST(ReplayEndToEnd, AlignedPairsAreWithinHalfAPixelOfTheGroundTruth) {
+  TempDir out("alignd-replay");
+  const RunResult r = run(replayArgs(out.path()));
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  const RunResult e = run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(r.out),
+                           "--truth", flight().string(), "--step", "4", "--json"});
+  ASSERT_EQ(e.code, 0) << e.out << e.err;
+  const auto doc = nlohmann::json::parse(e.out);
+  const double mean = doc.at("epe").at("mean_px").get<double>();
+  EXPECT_LT(mean, 0.5);
+  EXPECT_GT(doc.at("epe").at("samples").get<double>(), 1000.0);
+  EXPECT_EQ(doc.at("frames").size(), static_cast<std::size_t>(kFrames));
+}
+
+// The same flight aligned with a disparity 2 px off is measured as such: the
+// check above can fail.
+TEST(ReplayEndToEnd, AWrongDisparityIsMeasuredAsMisaligned) {
+  TempDir out("alignd-replay");
+  auto args = replayArgs(out.path());
+  const RunResult good = run(args);
+  ASSERT_EQ(good.code, 0) << good.err;
+  const RunResult ge =
+      run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(good.out), "--truth",
+           flight().string(), "--step", "4", "--json"});
+  ASSERT_EQ(ge.code, 0) << ge.err;
+  const double truePx = nlohmann::json::parse(ge.out).at("frames").at(0).at("disparity_px");
+  TempDir out2("alignd-replay");
+  args = replayArgs(out2.path());
+  args.resize(args.size() - 3);  // drop --altitude 80 --fast
+  args.insert(args.end(), {"--disparity", std::to_string(truePx + 2.0), "--fast"});
+  const RunResult bad = run(args);
+  ASSERT_EQ(bad.code, 0) << bad.err;
+  const RunResult be = run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(bad.out),
+                            "--truth", flight().string(), "--step", "4", "--json"});
+  ASSERT_EQ(be.code, 0) << be.err;
+  EXPECT_NEAR(nlohmann::json::parse(be.out).at("epe").at("mean_px").get<double>(), 2.0, 0.3);
 }
 
 TEST(ReplayEndToEnd, TwoRunsMakeTwoSessionsAndLeaveTheFirstUntouched) {
