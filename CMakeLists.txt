@@ -19,6 +19,10 @@ option(ALIGND_WITH_GPIOD "Build the libgpiod trigger when libgpiod is present" O
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(AligndWarnings)
+# The unit and the Debian package (cmake/Packaging.cmake) assume /usr.
+if(CMAKE_INSTALL_PREFIX_INITIALIZED_TO_DEFAULT)
+  set(CMAKE_INSTALL_PREFIX /usr CACHE PATH "Install prefix" FORCE)
+endif()
 include(GNUInstallDirs)
 
 # Sanitizers apply to everything the project compiles (not to Debian's libraries).
@@ -63,6 +67,7 @@ add_subdirectory(daemon)
 add_subdirectory(drivers)
 add_subdirectory(tools)
 add_subdirectory(systemd)
+include(Packaging)
 
 if(ALIGND_BUILD_TESTS)
   enable_testing()

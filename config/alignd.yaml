@@ -54,12 +54,59 @@ cameras:
   #                              # incomplete are counted by status and never aligned
   #     reconnect: {initial_ms: 500, max_ms: 5000}  # after control-lost: retry, doubling up to max
 
+# The rig's trigger line through libgpiod (optional; example: config/v4l2-gpio.yaml).
+# Opened and started before the cameras, stopped after them. Camera sources that
+# can (v4l2) label each frame with the id of the nearest pulse, and pairs are
+# made by that id. Health: "trigger" (edges, pulses/events, missed_slots, lost).
+# trigger:
+#   mode: master            # master: alignd drives the line at rate_hz;
+#                           # slave: alignd records a strobe's edges (default master)
+#   chip: gpiochip0         # name, /dev path, label or number; absent: find the line by name
+#   line: CAM_TRIG          # required: offset on the chip (a number) or the line's name
+#   rate_hz: 5              # master: pulses per second, 0.001..10000 (default 5)
+#   pulse_width_us: 1000    # master: active time per pulse, shorter than 1/rate_hz (default 1000)
+#   edge: rising            # slave: rising | falling (default rising)
+#   active_low: false       # default false
+#   log_capacity: 1024      # pulses kept for labelling frames, 2..1048576 (default 1024)
+
 # The disparity between camera 0 and camera 1 for the ground, in rectified
 # pixels; every further camera is shifted by its own baseline's share.
 disparity:
-  mode: altitude            # fixed | altitude (default fixed)
+  mode: altitude            # fixed | altitude | auto (default fixed)
   # px: 14.0                # mode fixed: the disparity in pixels, -1000..1000 (default 0)
   altitude_m: 80            # mode altitude: height above flat ground (m), d = f*B/Z; 0.5..100000
+  # mode auto: the disparity is measured from the aligned images (see tracker:)
+  # and the maps are rebuilt when it moves. It starts from px, or from
+  # altitude_m (d = f*B/Z) if given instead, else from 0. The index records
+  # each set's disparity and its source (fixed/altitude, then tracked).
+
+# The disparity tracker of `disparity.mode: auto` (ignored in the other modes).
+# It runs off the align thread, on the quality stage.
+tracker:
+  every_n_frames: 2         # measure on every Nth frame set, >= 1
+  downscale: 2              # 1, 2 or 4: measure on a copy shrunk by this factor
+  band: 0.6                 # fraction (0, 1] of the valid overlap's height used, centred
+  tile_size: 64             # tile side at the measuring scale: a power of two, 16..256
+  min_confidence: 0.12      # per-tile phase-correlation peak energy, [0, 1)
+  min_peak_ratio: 8.0       # per-tile peak over the correlation surface's spread, >= 0
+  min_texture: 1.5          # per-tile intensity standard deviation (DN), >= 0
+  min_tiles: 4              # fewer confident ground tiles: the measurement is rejected
+  ground_cluster_px: 0.5    # half width of the ground cluster (px): trees/buildings fall outside
+  window: 5                 # Hampel filter window (measurements), 1..101
+  hampel_k: 3.0             # Hampel rejection, in robust standard deviations
+  max_rate_px_per_s: 5.0    # rate limit of the filtered disparity (px/s)
+  threshold_px: 0.1         # rebuild the maps when the filtered value moved this far (px)
+  fit_plane: false          # also fit d(x, y) = a + b*x + c*y over the ground tiles
+
+# Per-set quality: SSIM of the reference against each other camera over the
+# valid overlap (the minimum over the cameras), written to the index columns
+# ssim, ssim_scale and quality_flag, summarised in the health status.
+quality:
+  enabled: true             # false: no score (the ssim column stays empty)
+  downscale: 2              # 1, 2 or 4: SSIM on a copy shrunk by this factor (recorded as ssim_scale)
+  data_range: 0             # L of SSIM's constants; 0: by image type (255 or 65535)
+  summary_window: 100       # frame sets in the rolling summary (health), 1..100000
+  flag_below: 0.80          # sets scoring below this get quality_flag "low" (stored all the same)
 
 # The frame path: pools and queues are allocated once at start.
 pipeline:
@@ -101,6 +148,29 @@ storage:
 # Health and control socket (Unix domain, mode 0660). --socket overrides.
 health:
   socket: /run/alignd/alignd.sock   # default /run/alignd/alignd.sock
+  max_clients: 32           # clients served at once; more get an error and are closed, 1..1024 (default 32)
+  # READY=1 goes to systemd at the first aligned frame set, or after this many
+  # seconds without one (then in state degraded, so a late camera does not
+  # fail the start; the watchdog takes over from there). Default 30.
+  ready_timeout_s: 30
+  # No frame set written for longer than this is a stall: state degraded and
+  # no WATCHDOG=1, so systemd restarts the service. 0 = half of WatchdogSec.
+  stall_limit_s: 0
 
 log:
   level: info               # trace | debug | info | warn | error (default info)
+
+# Real-time placement of the threads (default: none; see README "Real-time
+# setup"). Per thread role: cpus, a CPU list as taskset takes it ("2", "2-3",
+# "0,2-3"; default: any CPU), and priority, 1..99 for SCHED_FIFO at that
+# priority (default 0: the normal scheduler). Applied when permitted (the unit
+# sets LimitRTPRIO=50 and LimitMEMLOCK=infinity), otherwise left as it is and
+# reported; the health report shows what took effect.
+# capture: the cameras' delivery threads; pairing: matches frames into sets;
+# align: remaps; writer: writes the files.
+realtime:
+  # capture: {cpus: "1", priority: 40}
+  # pairing: {cpus: "2", priority: 30}
+  # align:   {cpus: "3", priority: 20}
+  # writer:  {cpus: "1-2", priority: 0}
+  mlockall: false           # lock all memory (MCL_CURRENT|MCL_FUTURE): no page faults in flight (default false)

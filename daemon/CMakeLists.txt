@@ -9,6 +9,7 @@ add_library(alignd_core STATIC
   core/frame.cpp
   core/frame_pool.cpp
   core/frame_set.cpp
+  core/realtime.cpp
   core/spsc_queue.cpp
   core/wakeup.cpp)
 add_library(alignd::core ALIAS alignd_core)

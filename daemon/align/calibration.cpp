@@ -2,6 +2,7 @@
 
 #include <array>
 #include <cmath>
+#include <exception>
 #include <filesystem>
 #include <optional>
 #include <sstream>
@@ -185,6 +186,28 @@ class CalibrationReader {
     } catch (const cv::Exception& e) {
       return Status::error("calibration '" + path +
                            "': not a valid OpenCV FileStorage YAML/XML file (" + e.err + ")");
+    } catch (const std::exception& e) {
+      // FileStorage's parser rethrows what it hits (e.g. std::bad_alloc).
+      return Status::error("calibration '" + path +
+                           "': not a valid OpenCV FileStorage YAML/XML file (" + e.what() + ")");
+    }
+    docs_.push_back(std::move(doc));
+    return Status::ok();
+  }
+  // A document held in memory (YAML/XML text); `name` is used in messages.
+  Status openText(const std::string& text, const std::string& name) {
+    Doc doc{name, cv::FileStorage()};
+    try {
+      if (!doc.fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY)) {
+        return Status::error("calibration '" + name +
+                             "': not a valid OpenCV FileStorage YAML/XML text");
+      }
+    } catch (const cv::Exception& e) {
+      return Status::error("calibration '" + name +
+                           "': not a valid OpenCV FileStorage YAML/XML file (" + e.err + ")");
+    } catch (const std::exception& e) {
+      return Status::error("calibration '" + name +
+                           "': not a valid OpenCV FileStorage YAML/XML file (" + e.what() + ")");
     }
     docs_.push_back(std::move(doc));
     return Status::ok();
@@ -216,6 +239,9 @@ class CalibrationReader {
   std::vector<Doc> docs_;
 };
 
+// No matrix of a calibration has more rows or columns (distortion: at most 14).
+constexpr int kMaxMatrixDim = 64;
+
 // A matrix in OpenCV's "opencv-matrix" form or as a plain sequence of numbers
 // (a 1xN row), converted to CV_64F.
 Result<cv::Mat> readMatrix(const cv::FileNode& node, const Field& field) {
@@ -232,6 +258,16 @@ Result<cv::Mat> readMatrix(const cv::FileNode& node, const Field& field) {
       }
       m = cv::Mat(v, true).reshape(1, 1);
     } else if (node.isMap()) {
+      // FileNode >> Mat trusts rows and cols: a non-integer or huge one makes
+      // it allocate gigabytes before it looks at the data.
+      for (const char* dim : {"rows", "cols"}) {
+        const cv::FileNode n = node[dim];
+        if (!n.isInt() || static_cast<int>(n) < 1 || static_cast<int>(n) > kMaxMatrixDim) {
+          return Status::error(fieldError(field, std::string("'") + dim +
+                                                     "' must be an integer in 1.." +
+                                                     std::to_string(kMaxMatrixDim)));
+        }
+      }
       node >> m;
     } else {
       return Status::error(fieldError(field, "expected a matrix, got a scalar or string"));
@@ -420,6 +456,16 @@ Result<RigCalibration> loadCalibration(const std::string& path) {
   } catch (const cv::Exception& e) {
     // FileNode accessors assert on malformed content we did not foresee.
     return Status::error("calibration '" + path + "': unreadable (" + e.err + ")");
+  }
+}
+
+Result<RigCalibration> parseCalibration(const std::string& text, const std::string& name) {
+  CalibrationReader r;
+  if (Status s = r.openText(text, name); !s) return s;
+  try {
+    return readRig(r, name);
+  } catch (const cv::Exception& e) {
+    return Status::error("calibration '" + name + "': unreadable (" + e.err + ")");
   }
 }
 

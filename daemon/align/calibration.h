@@ -41,6 +41,9 @@ struct RigCalibration {
 // Never throws: unreadable, truncated or missing files are errors too.
 // R may be a 3x3 matrix or a 3x1 Rodrigues vector; T 3x1 or 1x3; D 1xN or Nx1.
 Result<RigCalibration> loadCalibration(const std::string& path);
+// The same from the text of a one-file calibration (YAML beginning "%YAML", or
+// XML); `name` stands for the file in messages.
+Result<RigCalibration> parseCalibration(const std::string& text, const std::string& name);
 // The two-file form of OpenCV's stereo_calib sample.
 Result<RigCalibration> loadCalibration(const std::string& intrinsicsPath,
                                        const std::string& extrinsicsPath);

@@ -66,9 +66,25 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
     c.cameras.push_back(cc);
   }
 
+  // trigger: the GPIO trigger's fields, checked by makeGpioTrigger() (main.cpp).
+  if (top.has("trigger")) {
+    (void)top.section("trigger");  // marks the key known; an error when not a mapping
+    const YAML::Node t = top.node()["trigger"];
+    if (t.IsMap()) c.trigger = t;
+  }
+
   YamlSection d = top.section("disparity");
-  const std::string mode = d.choice("mode", "fixed", {"fixed", "altitude"});
-  if (mode == "fixed") {
+  const std::string mode = d.choice("mode", "fixed", {"fixed", "altitude", "auto"});
+  if (mode == "auto") {
+    // The tracker's start value: px, or altitude_m, or 0.
+    c.disparity.mode = DisparityConfig::Mode::kAuto;
+    c.disparity.px = d.number("px", 0.0, -1000.0, 1000.0);
+    c.disparity.altitudeM =
+        d.has("altitude_m") ? d.number("altitude_m", 100.0, 0.5, 100000.0) : 0.0;
+    if (d.has("px") && d.has("altitude_m")) {
+      d.error("altitude_m", "give px or altitude_m as the start value, not both");
+    }
+  } else if (mode == "fixed") {
     c.disparity.mode = DisparityConfig::Mode::kFixed;
     c.disparity.px = d.number("px", 0.0, -1000.0, 1000.0);
     if (d.has("altitude_m")) d.error("altitude_m", "only with mode: altitude");
@@ -98,6 +114,42 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
       static_cast<std::int64_t>(p.number("pairing_max_wait_ms", 0.0, 0.0, 60000.0) * 1e6);
   p.finish();
 
+  // tracker: the disparity tracker of `disparity.mode: auto` (TrackerOptions).
+  YamlSection tr = top.section("tracker");
+  TrackerOptions& to = c.pipeline.tracker;
+  to.everyNFrames = static_cast<int>(tr.integer("every_n_frames", to.everyNFrames, 1, 100000));
+  to.downscale = static_cast<int>(tr.integer("downscale", to.downscale, 1, 4));
+  if (to.downscale == 3) tr.error("downscale", "must be 1, 2 or 4, got 3");
+  to.band = tr.number("band", to.band, 0.01, 1.0);
+  to.tileSize = static_cast<int>(tr.integer("tile_size", to.tileSize, 16, 256));
+  if ((to.tileSize & (to.tileSize - 1)) != 0) {
+    tr.error("tile_size",
+             "must be a power of two in [16, 256], got " + std::to_string(to.tileSize));
+  }
+  to.minConfidence = tr.number("min_confidence", to.minConfidence, 0.0, 0.999);
+  to.minPeakRatio = tr.number("min_peak_ratio", to.minPeakRatio, 0.0, 1e6);
+  to.minTexture = tr.number("min_texture", to.minTexture, 0.0, 1e6);
+  to.minTiles = static_cast<int>(tr.integer("min_tiles", to.minTiles, 1, 100000));
+  to.groundClusterPx = tr.number("ground_cluster_px", to.groundClusterPx, 0.001, 1000.0);
+  to.window = static_cast<int>(tr.integer("window", to.window, 1, 101));
+  to.hampelK = tr.number("hampel_k", to.hampelK, 0.01, 1000.0);
+  to.maxRatePxPerS = tr.number("max_rate_px_per_s", to.maxRatePxPerS, 0.001, 10000.0);
+  to.thresholdPx = tr.number("threshold_px", to.thresholdPx, 0.0, 1000.0);
+  to.fitPlane = tr.boolean("fit_plane", to.fitPlane);
+  tr.finish();
+  c.pipeline.trackDisparity = c.disparity.mode == DisparityConfig::Mode::kAuto;
+
+  // quality: per-set SSIM over the valid overlap (QualityOptions).
+  YamlSection q = top.section("quality");
+  QualityOptions& qo = c.pipeline.quality;
+  qo.enabled = q.boolean("enabled", qo.enabled);
+  qo.downscale = static_cast<int>(q.integer("downscale", qo.downscale, 1, 4));
+  if (qo.downscale == 3) q.error("downscale", "must be 1, 2 or 4, got 3");
+  qo.dataRange = q.number("data_range", qo.dataRange, 0.0, 1e9);
+  qo.summaryWindow = static_cast<int>(q.integer("summary_window", qo.summaryWindow, 1, 100000));
+  qo.flagBelow = q.number("flag_below", qo.flagBelow, -1.0, 1.0);
+  q.finish();
+
   YamlSection s = top.section("storage");
   c.storage.root = resolve(s.string("root", "/var/lib/alignd"), configDir);
   const std::string fmt = s.choice("format", "pgm", {"pgm", "tiff", "png"});
@@ -119,11 +171,34 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
 
   YamlSection h = top.section("health");
   c.socketPath = h.string("socket", c.socketPath);
+  c.healthMaxClients = static_cast<int>(h.integer("max_clients", 32, 1, 1024));
+  c.readyTimeoutS = h.number("ready_timeout_s", 30.0, 0.0, 3600.0);
+  c.stallLimitS = h.number("stall_limit_s", 0.0, 0.0, 3600.0);
   h.finish();
 
   YamlSection l = top.section("log");
   c.logLevel = l.choice("level", "info", {"trace", "debug", "info", "warn", "error"});
   l.finish();
+
+  // realtime: per thread role CPU affinity and SCHED_FIFO priority; mlockall.
+  YamlSection rt = top.section("realtime");
+  for (ThreadRole role :
+       {ThreadRole::kCapture, ThreadRole::kPairing, ThreadRole::kAlign, ThreadRole::kWriter}) {
+    YamlSection t = rt.section(std::string(threadRoleName(role)));
+    ThreadRtPolicy& tp = c.realtime.of(role);
+    const std::string cpus = t.string("cpus", "");
+    if (!cpus.empty()) {
+      auto list = parseCpuList(cpus, "");
+      if (list)
+        tp.cpus = list.value();
+      else
+        t.error("cpus", list.message());
+    }
+    tp.priority = static_cast<int>(t.integer("priority", 0, 0, 99));
+    t.finish();
+  }
+  c.realtime.lockMemory = rt.boolean("mlockall", false);
+  rt.finish();
 
   top.finish();
   if (!top.ok()) {

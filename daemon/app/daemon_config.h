@@ -6,17 +6,20 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "daemon/core/realtime.h"
 #include "daemon/core/status.h"
 #include "daemon/pipeline/pipeline.h"
 #include "daemon/storage/session_writer.h"
 
 namespace alignd {
 
-// How the disparity in use is chosen at start.
+// How the disparity in use is chosen at start. kAuto tracks it from the
+// images (PipelineOptions::trackDisparity), starting from px, or from f·B/Z
+// when altitudeM > 0, else from 0.
 struct DisparityConfig {
-  enum class Mode { kFixed, kAltitude } mode = Mode::kFixed;
-  double px = 0.0;         // kFixed
-  double altitudeM = 0.0;  // kAltitude: d = f·B/Z
+  enum class Mode { kFixed, kAltitude, kAuto } mode = Mode::kFixed;
+  double px = 0.0;         // kFixed; kAuto: the start value
+  double altitudeM = 0.0;  // kAltitude: d = f·B/Z; kAuto: the start (0: not given)
 };
 
 // One camera of the rig: the source's name and its own section.
@@ -33,11 +36,18 @@ struct DaemonConfig {
   std::string calibration;
   std::string calibrationExtrinsics;  // two-file form: intrinsics in `calibration`
   std::vector<CameraConfig> cameras;
+  // The rig's trigger line (`trigger:`, the GPIO trigger's fields); a null node
+  // when absent (test with IsMap()). Its fields are checked by makeGpioTrigger().
+  YAML::Node trigger;
   DisparityConfig disparity;
   PipelineOptions pipeline;
   StorageOptions storage;
   std::string socketPath = "/run/alignd/alignd.sock";  // empty: no health socket
+  int healthMaxClients = 32;
+  double readyTimeoutS = 30.0;  // READY=1 (degraded) at the latest after this
+  double stallLimitS = 0.0;     // 0: half of WatchdogSec
   std::string logLevel = "info";
+  RealtimePolicy realtime;  // `realtime:` per-thread CPUs/SCHED_FIFO, mlockall
 };
 
 // Reads and validates the config file. The error names the file and every

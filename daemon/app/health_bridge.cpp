@@ -48,6 +48,30 @@ std::uint64_t droppedOf(const PipelineSnapshot::Camera& c) {
   return c.droppedNoBuffer + c.droppedQueueFull + c.unmatched + c.notOk;
 }
 
+std::uint64_t counterOf(const SourceCounters& m, const char* key) {
+  const auto it = m.find(key);
+  return it == m.end() ? 0 : it->second;
+}
+
+// Frames the source itself dropped because they were not whole: Aravis
+// buffers that were not ARV_BUFFER_STATUS_SUCCESS (missing packets, ...),
+// V4L2 buffers flagged as errored.
+std::uint64_t incompleteOf(const SourceCounters& m) {
+  std::uint64_t n = counterOf(m, "incomplete");
+  for (const char* key : {"drop_missing_packets", "drop_timeout", "drop_size_mismatch",
+                          "drop_aborted", "drop_wrong_packet_id", "drop_other_status"}) {
+    n += counterOf(m, key);
+  }
+  return n;
+}
+
+// A source that knows whether its device answers (Aravis: "connected") says
+// so; the others are taken as connected.
+bool sourceConnected(const SourceCounters& m) {
+  const auto it = m.find("connected");
+  return it == m.end() || it->second != 0;
+}
+
 // Frame sets that went through the writer (stored or deliberately not): the
 // pipeline flows.
 std::uint64_t progressOf(const PipelineSnapshot& s) {
@@ -96,6 +120,7 @@ PipelineHealth::Sample PipelineHealth::sampleOf(const PipelineSnapshot& s, std::
   for (const auto& c : s.cameras) {
     out.delivered.push_back(c.delivered);
     out.dropped.push_back(droppedOf(c));
+    out.incomplete.push_back(incompleteOf(c.sourceCounters));
   }
   out.writeErrors = s.writeErrors;
   out.setsNoBuffer = s.setsDroppedNoAlignedBuffer;
@@ -155,6 +180,13 @@ PipelineHealth::Derived PipelineHealth::deriveLocked(std::int64_t nowNs) {
     const std::string who = "camera " + std::to_string(i) + " (" + c.source + ")";
     if (c.ended) {
       a.reasons.push_back(who + ": stream ended");
+    } else if (!sourceConnected(c.sourceCounters)) {
+      a.reasons.push_back(
+          who + ": not connected (connection lost: " +
+          std::to_string(counterOf(c.sourceCounters, "connection_lost")) + "; reconnecting)" +
+          (c.lastFrameMonoNs != 0
+               ? ", no frame for " + fixed(seconds(nowNs - c.lastFrameMonoNs), 1) + " s"
+               : std::string()));
     } else if (c.lastFrameMonoNs == 0) {
       if (pastReady) a.reasons.push_back(who + ": no frame yet");
     } else if (nowNs - c.lastFrameMonoNs > disconnectNs) {
@@ -167,6 +199,18 @@ PipelineHealth::Derived PipelineHealth::deriveLocked(std::int64_t nowNs) {
                           " s");
     }
   }
+  for (std::size_t i = 0; d.base != nullptr && i < d.snap.cameras.size(); ++i) {
+    if (d.now.incomplete[i] > d.base->incomplete[i]) {
+      a.reasons.push_back("camera " + std::to_string(i) + " (" + d.snap.cameras[i].source +
+                          "): " + std::to_string(d.now.incomplete[i] - d.base->incomplete[i]) +
+                          " incomplete frames dropped in the last " +
+                          fixed(seconds(nowNs - d.base->tNs), 0) + " s");
+    }
+  }
+  if (options_.trigger != nullptr && options_.trigger->lost()) {
+    a.reasons.push_back("trigger " + options_.trigger->name() + ": lost (" +
+                        options_.trigger->lostReason() + ")");
+  }
   if (d.base != nullptr && d.now.setsNoBuffer > d.base->setsNoBuffer) {
     a.reasons.push_back("align: " + std::to_string(d.now.setsNoBuffer - d.base->setsNoBuffer) +
                         " frame sets dropped (no free aligned buffer) in the last 10 s");
@@ -175,7 +219,8 @@ PipelineHealth::Derived PipelineHealth::deriveLocked(std::int64_t nowNs) {
     a.reasons.push_back("storage: " + std::to_string(d.now.writeErrors - d.base->writeErrors) +
                         " write errors in the last 10 s (last: " + d.snap.lastStorageError + ")");
   }
-  const bool noSpace = (d.freeBytes && *d.freeBytes < options_.minFreeBytes) ||
+  const bool noSpace = d.snap.storageState == StorageState::kFull ||
+                       (d.freeBytes && *d.freeBytes < options_.minFreeBytes) ||
                        (d.base != nullptr && d.now.writeErrors > d.base->writeErrors &&
                         d.snap.lastStorageError.find("No space left") != std::string::npos);
   if (noSpace && d.freeBytes) {
@@ -232,15 +277,16 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
     unmatched += c.unmatched;
     json cam{{"index", i},
              {"source", c.source},
-             {"connected",
-              !c.ended && c.lastFrameMonoNs != 0 && nowNs - c.lastFrameMonoNs <= disconnectNs},
+             {"connected", !c.ended && sourceConnected(c.sourceCounters) &&
+                               c.lastFrameMonoNs != 0 && nowNs - c.lastFrameMonoNs <= disconnectNs},
              {"ended", c.ended},
              {"frames", c.delivered},
              {"dropped",
               {{"no_buffer", c.droppedNoBuffer},
                {"queue_full", c.droppedQueueFull},
                {"unmatched", c.unmatched},
-               {"not_ok", c.notOk}}}};
+               {"not_ok", c.notOk},
+               {"incomplete", incompleteOf(c.sourceCounters)}}}};
     if (d.base != nullptr) {
       cam["rate_hz"] = static_cast<double>(d.now.delivered[i] - d.base->delivered[i]) /
                        seconds(nowNs - d.base->tNs);
@@ -269,6 +315,38 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
   if (requestedPx_ && std::fabs(*requestedPx_ - s.disparityPx) > 1e-9) {
     disparity["pending_px"] = *requestedPx_;  // maps being rebuilt
   }
+  // Disparity tracking (disparity mode auto); camera 1's tracker.
+  disparity["tracker"] =
+      s.tracker.enabled
+          ? json{{"every_n_frames", s.tracker.everyNFrames},
+                 {"measurements", s.tracker.measurements},
+                 {"valid", s.tracker.valid},
+                 {"inliers", s.tracker.inliers},
+                 {"changes", s.tracker.changes},
+                 {"filter_ready", s.tracker.filterReady},
+                 {"filtered_px",
+                  s.tracker.filterReady ? json(s.tracker.filteredPx) : json(nullptr)},
+                 {"last_measured_px", s.tracker.valid > 0 ? json(s.tracker.lastMeasuredPx)
+                                                          : json(nullptr)},
+                 {"ground_tiles", s.tracker.lastGroundTiles},
+                 {"requested_px", s.tracker.requestedPx},
+                 {"cost_ms", percentiles(s.tracker.cost)}}
+          : json(nullptr);
+  // Per-set SSIM over the valid overlap: the rolling summary (null: disabled).
+  json quality(nullptr);
+  if (s.quality.enabled) {
+    const bool any = s.quality.stats.windowCount > 0;
+    quality = json{{"last", any ? json(s.quality.stats.last) : json(nullptr)},
+                   {"mean", any ? json(s.quality.stats.mean) : json(nullptr)},
+                   {"min", any ? json(s.quality.stats.min) : json(nullptr)},
+                   {"flagged", s.quality.stats.flagged},
+                   {"scored", s.quality.stats.count},
+                   {"window", s.quality.stats.windowCount},
+                   {"window_size", s.quality.window},
+                   {"flag_below", s.quality.flagBelow},
+                   {"scale", s.quality.scale},
+                   {"cost_ms", percentiles(s.quality.cost)}};
+  }
   json storage{{"session", s.sessionDir},
                {"recording", s.recordingPaused ? "paused" : "on"},
                {"sets_written", s.setsWritten},
@@ -278,6 +356,15 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
                {"write_errors", s.writeErrors},
                {"last_error", s.lastStorageError}};
 
+  json trigger(nullptr);
+  if (options_.trigger != nullptr) {
+    const bool lost = options_.trigger->lost();
+    trigger = json{{"name", options_.trigger->name()},
+                   {"lost", lost},
+                   {"lost_reason", lost ? options_.trigger->lostReason() : std::string()},
+                   {"edges", options_.trigger->log().count()},
+                   {"counters", options_.trigger->counters()}};
+  }
   return json{{"version", 1},
               {"state", a.state},
               {"reasons", a.reasons},
@@ -293,7 +380,9 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
               {"align_ms", percentiles(s.alignTime)},
               {"latency_ms", percentiles(s.latency)},
               {"disparity", std::move(disparity)},
-              {"storage", std::move(storage)}};
+              {"quality", std::move(quality)},
+              {"storage", std::move(storage)},
+              {"trigger", std::move(trigger)}};
 }
 
 std::string PipelineHealth::summaryLine(std::int64_t nowNs) {

@@ -22,6 +22,7 @@
 #include "daemon/health/systemd_notifier.h"
 #include "daemon/health/watchdog_policy.h"
 #include "daemon/pipeline/pipeline.h"
+#include "drivers/gpio/rig_trigger.h"
 
 namespace alignd {
 
@@ -45,6 +46,9 @@ struct HealthBridgeOptions {
   // Per-frame problems (drops, write errors) are logged as one summary line
   // per camera per interval, never one line per frame.
   std::chrono::milliseconds problemLogInterval{10'000};
+  // The rig's trigger line (config `trigger:`), borrowed; null: none. Its
+  // counters go into the document's "trigger", its loss into the reasons.
+  const RigTrigger* trigger = nullptr;
 };
 
 // The pipeline seen by the health server (HealthProvider): status() builds
@@ -102,6 +106,7 @@ class PipelineHealth final : public HealthProvider {
     std::int64_t tNs = 0;
     std::vector<std::uint64_t> delivered;  // per camera
     std::vector<std::uint64_t> dropped;    // per camera, every cause
+    std::vector<std::uint64_t> incomplete;  // per camera: dropped by the source as incomplete
     std::uint64_t writeErrors = 0;
     std::uint64_t setsNoBuffer = 0;
   };

@@ -2,7 +2,8 @@
 //
 //   alignd --config FILE [--out DIR] [--socket PATH]
 //   alignd replay --calibration CAL.yml --camera SRC0 --camera SRC1 [...] --out DIR
-//                 [--disparity PX | --altitude M] [--rate FPS | --fast] [--format pgm|tiff|png]
+//                 [--disparity PX | --altitude M | --disparity auto [--start-disparity PX |
+//                 --altitude M]] [--rate FPS | --fast] [--format pgm|tiff|png]
 //
 // Exit codes: 0 done, 1 runtime failure, 2 bad usage/config/calibration/input.
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -13,19 +14,21 @@
 #include <opencv2/core/version.hpp>
 
 #include "daemon/app/daemon_config.h"
+#include "daemon/app/provenance.h"
 #include "daemon/app/run.h"
 #include "daemon/app/version.h"
 #include "daemon/core/clock.h"
 #include "daemon/health/service_log.h"
 #include "drivers/replay/replay_source.h"
+#ifdef ALIGND_HAVE_GPIO
+#include "drivers/gpio/gpio_config.h"
+#endif
 #include "drivers/source_registry.h"
 
 namespace {
 
 void printVersion() {
-  std::printf("alignd %s (git %s, %s build)\n", ALIGND_VERSION, ALIGND_GIT_REVISION,
-              ALIGND_BUILD_TYPE);
-  std::printf("OpenCV %s\n", CV_VERSION);
+  std::fputs(alignd::versionText().c_str(), stdout);
   const auto names = alignd::SourceRegistry::builtin().names();
   std::string list;
   for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
@@ -73,12 +76,35 @@ int main(int argc, char** argv) {
       ->required();
   replay->add_option("--out", outDir, "output root; a session directory is created under it")
       ->required();
-  auto* optDisparity =
-      replay->add_option("--disparity", disparityText, "fixed disparity in pixels");
+  replay->add_option("--disparity", disparityText,
+                         "fixed disparity in pixels, or 'auto': tracked from the images");
   auto* optAltitude =
-      replay->add_option("--altitude", altitude, "altitude above flat ground (m): d = f*B/Z")
+      replay
+          ->add_option("--altitude", altitude,
+                       "altitude above flat ground (m): d = f*B/Z (with --disparity auto: the "
+                       "start value)")
           ->check(CLI::PositiveNumber);
-  optDisparity->excludes(optAltitude);
+  double startDisparity = 0.0;
+  auto* optStart =
+      replay
+          ->add_option("--start-disparity", startDisparity,
+                       "with --disparity auto: the start value in pixels (default 0)")
+          ->check(CLI::Range(-999.0, 999.0));
+  optStart->excludes(optAltitude);
+  QualityOptions quality;
+  TrackerOptions tracker;
+  replay
+      ->add_option("--track-every", tracker.everyNFrames,
+                   "with --disparity auto: measure every Nth set (default 2)")
+      ->check(CLI::Range(1, 100000));
+  bool noQuality = false;
+  replay->add_flag("--no-quality", noQuality, "no per-set SSIM");
+  replay->add_option("--ssim-downscale", quality.downscale, "SSIM at 1/N resolution: 1, 2 or 4")
+      ->check(CLI::IsMember({1, 2, 4}));
+  replay
+      ->add_option("--ssim-flag-below", quality.flagBelow,
+                   "flag sets scoring below this in the index (default 0.80)")
+      ->check(CLI::Range(-1.0, 1.0));
   auto* optRate = replay->add_option("--rate", rate, "replay at this many frames per second")
                       ->check(CLI::PositiveNumber);
   auto* optFast = replay->add_flag("--fast", fast, "as fast as possible");
@@ -113,6 +139,7 @@ int main(int argc, char** argv) {
   if (!setLogLevel(logLevel)) return kExitUsage;
 
   RunRequest request;
+  request.commandLine.assign(argv, argv + argc);
   if (*replay) {
     if (cameras.size() < 2) {
       std::fprintf(stderr, "alignd replay: at least two --camera sources are needed\n");
@@ -130,7 +157,20 @@ int main(int argc, char** argv) {
       o.epochRealtimeNs = epoch;
       request.sources.push_back(std::make_unique<ReplaySource>(o));
     }
-    if (!disparityText.empty()) {
+    const bool autoDisparity = disparityText == "auto";
+    if (!autoDisparity && *optStart) {
+      std::fprintf(stderr, "alignd replay: --start-disparity needs --disparity auto\n");
+      return kExitUsage;
+    }
+    if (!autoDisparity && !disparityText.empty() && *optAltitude) {
+      std::fprintf(stderr, "alignd replay: --disparity PX and --altitude exclude each other\n");
+      return kExitUsage;
+    }
+    if (autoDisparity) {
+      request.disparity.mode = DisparityConfig::Mode::kAuto;
+      request.disparity.px = startDisparity;
+      request.disparity.altitudeM = *optAltitude ? altitude : 0.0;
+    } else if (!disparityText.empty()) {
       char* end = nullptr;
       const double px = std::strtod(disparityText.c_str(), &end);
       if (end == disparityText.c_str() || *end != '\0' || !(px > -1000 && px < 1000)) {
@@ -144,6 +184,9 @@ int main(int argc, char** argv) {
       request.disparity.mode = DisparityConfig::Mode::kAltitude;
       request.disparity.altitudeM = altitude;
     }
+    quality.enabled = !noQuality;
+    request.pipeline.quality = quality;
+    request.pipeline.tracker = tracker;
     // A recorded flight loses nothing: the replay waits for the pipeline.
     request.pipeline.overflow = OverflowPolicy::kBlock;
     request.pipeline.remapper = remapper;
@@ -173,6 +216,15 @@ int main(int argc, char** argv) {
   request.calibrationExtrinsics = c.calibrationExtrinsics;
   const std::int64_t epoch = realtimeNs();
   auto errors = std::make_shared<std::vector<std::string>>();
+  // The trigger first: the sources are given its log.
+  if (c.trigger.IsMap()) {
+#ifdef ALIGND_HAVE_GPIO
+    YamlSection section(c.trigger, "trigger", errors);
+    request.trigger = makeGpioTrigger(section);
+#else
+    errors->push_back("field 'trigger': this build has no GPIO trigger (libgpiod)");
+#endif
+  }
   for (std::size_t i = 0; i < c.cameras.size(); ++i) {
     const CameraConfig& cam = c.cameras[i];
     if (!SourceRegistry::builtin().has(cam.source)) {
@@ -185,6 +237,7 @@ int main(int argc, char** argv) {
     ctx.camera = static_cast<int>(i);
     ctx.configDir = c.configDir;
     ctx.epochRealtimeNs = epoch;
+    if (request.trigger != nullptr) ctx.triggers = &request.trigger->log();
     auto src = SourceRegistry::builtin().create(cam.source, section, ctx);
     if (src) request.sources.push_back(std::move(src));
   }
@@ -199,5 +252,10 @@ int main(int argc, char** argv) {
   request.storage = c.storage;
   if (!outDir.empty()) request.storage.root = outDir;
   request.socketPath = socketPath.empty() ? c.socketPath : socketPath;
+  request.healthMaxClients = c.healthMaxClients;
+  request.readyTimeoutS = c.readyTimeoutS;
+  request.stallLimitS = c.stallLimitS;
+  request.realtime = c.realtime;
+  request.configFile = c.file;
   return runAlignment(std::move(request));
 }

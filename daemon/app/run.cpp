@@ -10,6 +10,8 @@
 #include "daemon/align/calibration.h"
 #include "daemon/align/rig_aligner.h"
 #include "daemon/app/health_bridge.h"
+#include "daemon/app/provenance.h"
+#include "daemon/core/realtime.h"
 #include "daemon/health/service_log.h"
 #include "daemon/pipeline/pipeline.h"
 
@@ -90,6 +92,24 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
               toString(s.disparitySource), aligner.altitudeForDisparity(s.disparityPx));
   std::printf("align time per set: mean %.2f ms, p50 %.2f ms, p99 %.2f ms\n", s.alignTime.meanMs,
               s.alignTime.p50Ms, s.alignTime.p99Ms);
+  if (s.quality.enabled) {
+    std::printf(
+        "quality: SSIM (1/%d scale) last %.4f, mean %.4f, min %.4f over %d set(s); %llu flagged "
+        "below %.2f; cost per set mean %.2f ms, p99 %.2f ms\n",
+        s.quality.scale, s.quality.stats.last, s.quality.stats.mean, s.quality.stats.min,
+        s.quality.stats.windowCount, static_cast<unsigned long long>(s.quality.stats.flagged),
+        s.quality.flagBelow, s.quality.cost.meanMs, s.quality.cost.p99Ms);
+  }
+  if (s.tracker.enabled) {
+    std::printf(
+        "tracker: %llu measurement(s), %llu valid, %llu inlier(s), %llu change(s); filtered %.3f "
+        "px; cost per measured set mean %.2f ms, p99 %.2f ms\n",
+        static_cast<unsigned long long>(s.tracker.measurements),
+        static_cast<unsigned long long>(s.tracker.valid),
+        static_cast<unsigned long long>(s.tracker.inliers),
+        static_cast<unsigned long long>(s.tracker.changes), s.tracker.filteredPx,
+        s.tracker.cost.meanMs, s.tracker.cost.p99Ms);
+  }
   std::printf("capture to written: p50 %.1f ms, p99 %.1f ms\n", s.latency.p50Ms, s.latency.p99Ms);
   if (s.storageFullEvents > 0 || s.storageState == StorageState::kFull) {
     std::printf("storage: full %llu time(s), now %s; %llu MiB free\n",
@@ -128,6 +148,18 @@ int runAlignment(RunRequest request) {
   // Before any source opens: Aravis starts its own threads in open(), and a
   // thread without the mask would take SIGINT and end the process.
   SignalWatcher::blockInThisProcess();
+  // The trigger line before the sources, so that their first frames find its
+  // edges; it is stopped after them (its destructor stops it on early returns).
+  if (request.trigger != nullptr) {
+    RigTrigger& trigger = *request.trigger;
+    Status s = trigger.open();
+    if (s) s = trigger.start();
+    if (!s) {
+      spdlog::error("trigger: {}", s.message());
+      return kExitUsage;
+    }
+    spdlog::info("trigger {} started", trigger.name());
+  }
   // Open every source; a source that cannot be opened is bad input.
   for (int c = 0; c < cameras; ++c) {
     FrameSource& src = *request.sources[c];
@@ -147,16 +179,33 @@ int runAlignment(RunRequest request) {
 
   double px = request.disparity.px;
   DisparitySource source = DisparitySource::kFixed;
-  if (request.disparity.mode == DisparityConfig::Mode::kAltitude) {
+  const bool fromAltitude =
+      request.disparity.mode == DisparityConfig::Mode::kAltitude ||
+      (request.disparity.mode == DisparityConfig::Mode::kAuto && request.disparity.altitudeM > 0.0);
+  if (fromAltitude) {
     px = aligner->disparityForAltitude(request.disparity.altitudeM);
     source = DisparitySource::kAltitude;
     spdlog::info("altitude {} m -> disparity {:.3f} px", request.disparity.altitudeM, px);
+  }
+  if (request.disparity.mode == DisparityConfig::Mode::kAuto) {
+    request.pipeline.trackDisparity = true;
+    spdlog::info("disparity tracking: starting at {:.3f} px, measuring every {} set(s)", px,
+                 request.pipeline.tracker.everyNFrames);
+  }
+  if (request.pipeline.quality.enabled) {
+    request.storage.ssimScale = request.pipeline.quality.downscale;
   }
   auto maps = aligner->buildMaps(px);
   request.storage.cameras = cameras;
   if (request.storage.previewCrop.area() == 0) request.storage.previewCrop = maps->validOverlap;
 
   SignalWatcher::blockInThisProcess();
+  // Before the pipeline's threads start: each applies its part first thing.
+  if (request.realtime.wanted()) {
+    setRealtimePolicy(request.realtime);
+    const RealtimeReport rt = realtimeReport();
+    if (rt.lockMemoryRequested && !rt.lockMemoryApplied) spdlog::warn("{}", rt.lockMemoryError);
+  }
   Pipeline pipeline(request.pipeline, std::move(request.sources), aligner.value(), std::move(maps),
                     source, request.storage);
   Status started = pipeline.start();
@@ -164,8 +213,26 @@ int runAlignment(RunRequest request) {
     spdlog::error("{}", started.message());
     return kExitRuntime;
   }
+  // How this recording was made, next to it.
+  {
+    ProvenanceInput prov{request.commandLine, request.configFile, request.calibration,
+                         request.calibrationExtrinsics};
+    if (Status s = writeProvenance(pipeline.snapshot().sessionDir, prov); !s) {
+      spdlog::error("{}", s.message());
+      pipeline.stop();
+      pipeline.wait();
+      return kExitRuntime;
+    }
+  }
   HealthBridgeOptions healthOptions;
   healthOptions.socketPath = request.socketPath;
+  healthOptions.trigger = request.trigger.get();
+  healthOptions.maxClients = request.healthMaxClients;
+  healthOptions.readyTimeout =
+      std::chrono::milliseconds(static_cast<std::int64_t>(request.readyTimeoutS * 1000));
+  healthOptions.stallLimit =
+      std::chrono::milliseconds(static_cast<std::int64_t>(request.stallLimitS * 1000));
+  healthOptions.minFreeBytes = request.storage.minFreeBytes;
   HealthBridge health(pipeline, aligner.value(), healthOptions);
   if (Status s = health.start(); !s) {
     spdlog::error("{}", s.message());
@@ -176,8 +243,13 @@ int runAlignment(RunRequest request) {
   SignalWatcher signals(pipeline, &health);
   RunOutcome outcome = pipeline.wait();
   health.stop();  // STOPPING=1, socket removed
+  // The trigger after the sources (Pipeline::wait() stopped them).
+  if (request.trigger != nullptr) request.trigger->stop();
   const PipelineSnapshot snap = pipeline.snapshot();
   printSummary(snap, aligner.value());
+  for (const ThreadRtResult& t : realtimeReport().threads) {
+    if (!t.error.empty()) spdlog::warn("realtime {} thread: {}", t.role, t.error);
+  }
   if (outcome.sourceError) {
     spdlog::error("run ended by a source error: {}; everything written so far is intact",
                   outcome.message);

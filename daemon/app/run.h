@@ -6,6 +6,7 @@
 
 #include "daemon/app/daemon_config.h"
 #include "drivers/frame_source.h"
+#include "drivers/gpio/rig_trigger.h"
 
 namespace alignd {
 
@@ -18,11 +19,21 @@ inline constexpr int kExitUsage = 2;    // bad usage, config, calibration or inp
 struct RunRequest {
   std::string calibration;
   std::string calibrationExtrinsics;  // two-file form when not empty
+  // The rig's trigger line (config `trigger:`), created, not yet opened; null:
+  // none. The sources were given its log(); declared first, so it outlives them.
+  std::unique_ptr<RigTrigger> trigger;
   std::vector<std::unique_ptr<FrameSource>> sources;  // created, not yet opened
   DisparityConfig disparity;
   PipelineOptions pipeline;
   StorageOptions storage;
   std::string socketPath;  // empty: no health socket
+  int healthMaxClients = 32;
+  double readyTimeoutS = 30.0;
+  double stallLimitS = 0.0;  // 0: half of WatchdogSec
+  RealtimePolicy realtime;   // per-thread CPUs/SCHED_FIFO, mlockall (config `realtime:`)
+  // Provenance (session provenance.json): argv, and the config file when run from one.
+  std::vector<std::string> commandLine;
+  std::string configFile;
 };
 
 // Opens everything, runs until the sources end or SIGINT/SIGTERM, drains,

@@ -147,6 +147,23 @@ Result<sockaddr_un> unixAddress(const std::filesystem::path& path) {
 
 }  // namespace
 
+RequestLine parseRequestLine(std::string_view line) {
+  RequestLine r;
+  r.words = splitWords(line);
+  if (r.words.empty()) {
+    r.error = "empty request";
+    return r;
+  }
+  const std::string& verb = r.words[0];
+  if ((verb == "status" || verb == "help") && r.words.size() == 1) return r;
+  if (verb == "set" || verb == "record" || verb == "session") {
+    if (auto problem = checkControl(r.words)) r.error = *problem;
+    return r;
+  }
+  r.error = "unknown request '" + sanitize(line) + "'";
+  return r;
+}
+
 nlohmann::json toJson(const HealthCounters& c) {
   return nlohmann::json{{"requests", c.requests},
                         {"errors", c.errors},
@@ -516,8 +533,9 @@ void HealthServer::Impl::handleLine(Client& c, std::string_view line) {
 
 std::string HealthServer::Impl::answer(std::string_view line, bool& isError) {
   isError = true;
-  const std::vector<std::string> words = splitWords(line);
-  if (words.empty()) return errorLine("empty request");
+  const RequestLine request = parseRequestLine(line);
+  if (!request.error.empty()) return errorLine(request.error);
+  const std::vector<std::string>& words = request.words;
   const std::string& verb = words[0];
   if (verb == "status" && words.size() == 1) {
     try {
@@ -537,7 +555,6 @@ std::string HealthServer::Impl::answer(std::string_view line, bool& isError) {
                                      "record pause", "record resume", "session new", "help"}}});
   }
   if (verb == "set" || verb == "record" || verb == "session") {
-    if (auto problem = checkControl(words)) return errorLine(*problem);
     try {
       ControlReply reply = provider.control(words);
       if (!reply.ok) return errorLine(reply.message.empty() ? "refused" : reply.message);

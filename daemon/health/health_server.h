@@ -7,7 +7,9 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <thread>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -29,6 +31,15 @@ struct HealthServerOptions {
   // A client that neither sends nor receives anything for this long is closed.
   std::chrono::milliseconds idleTimeout{30'000};
 };
+
+// One request line as the server reads it (without its '\n' and a trailing
+// '\r'): its words (split at spaces and tabs) and, when it is refused before
+// it reaches the provider, why ("" when it is well formed).
+struct RequestLine {
+  std::vector<std::string> words;
+  std::string error;
+};
+RequestLine parseRequestLine(std::string_view line);
 
 // Counters of the server, for the status document ("health" member).
 struct HealthCounters {

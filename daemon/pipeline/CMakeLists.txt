@@ -9,5 +9,5 @@ alignd_set_warnings(alignd_pairing)
 
 add_library(alignd_pipeline STATIC pipeline.cpp)
 add_library(alignd::pipeline ALIAS alignd_pipeline)
-target_link_libraries(alignd_pipeline PUBLIC alignd::pairing alignd::align alignd::storage spdlog::spdlog)
+target_link_libraries(alignd_pipeline PUBLIC alignd::pairing alignd::align alignd::tracking alignd::storage spdlog::spdlog)
 alignd_set_warnings(alignd_pipeline)

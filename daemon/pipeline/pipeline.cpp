@@ -4,8 +4,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <limits>
 
 #include "daemon/core/clock.h"
+#include "daemon/core/realtime.h"
 
 namespace alignd {
 
@@ -138,6 +141,12 @@ Status Pipeline::start() {
   }
 
   if (Status s = prepareMaps(*maps_); !s) return s;
+  if (options_.quality.enabled) {
+    if (Status s = validateQualityOptions(options_.quality); !s) return s;
+  }
+  if (options_.trackDisparity) {
+    if (Status s = validateTrackerOptions(options_.tracker); !s) return s;
+  }
 
   std::int64_t period = 0;
   for (const auto& s : sources_) period = std::max(period, s->framePeriodNs());
@@ -160,8 +169,32 @@ Status Pipeline::start() {
   }
   pairQueue_ =
       std::make_unique<SpscQueue<FrameSet>>(options_.queueDepth, options_.overflow, &alignWake_);
+  qualityQueue_ = std::make_unique<SpscQueue<AlignedSet>>(options_.queueDepth, options_.overflow,
+                                                          &qualityWake_);
   writeQueue_ =
-      std::make_unique<SpscQueue<FrameSet>>(options_.queueDepth, options_.overflow, &writerWake_);
+      std::make_unique<SpscQueue<AlignedSet>>(options_.queueDepth, options_.overflow, &writerWake_);
+  // Quality meters and trackers, one per other camera, sized for the aligned
+  // images once: measuring allocates nothing.
+  for (int c = 1; c < cameras_; ++c) {
+    if (options_.quality.enabled) {
+      auto meter = SsimMeter::create(options_.quality, outSize, type);
+      if (!meter) return Status::error("quality: " + meter.message());
+      meters_.push_back(std::move(meter).value());
+    }
+    if (options_.trackDisparity) {
+      auto tracker = DisparityTracker::create(options_.tracker, outSize, type,
+                                              aligner_.shiftPerPixel(c), maps_->disparityPx);
+      if (!tracker) return Status::error("tracker: " + tracker.message());
+      trackers_.push_back(std::move(tracker).value());
+    }
+  }
+  if (options_.quality.enabled) {
+    qualitySummary_ = std::make_unique<QualitySummary>(options_.quality.summaryWindow,
+                                                       options_.quality.flagBelow);
+  }
+  tRequested_.store(maps_->disparityPx, std::memory_order_relaxed);
+  trackerBasePx_ = maps_->disparityPx;
+  trackerBaseSource_ = static_cast<DisparitySource>(disparitySource_.load());
 
   auto session = SessionWriter::open(storageOptions_);
   if (!session) return session.status();
@@ -175,8 +208,10 @@ Status Pipeline::start() {
   state_ = State::kRunning;
   builderThread_ = std::thread([this] { mapBuilderLoop(); });
   writerThread_ = std::thread([this] { writerLoop(); });
+  qualityThread_ = std::thread([this] { qualityLoop(); });
   alignThread_ = std::thread([this] { alignLoop(); });
   pairingThread_ = std::thread([this, pairing] {
+    applyRealtime(ThreadRole::kPairing);
     FramePairer pairer(pairing);
     PairingStage out(*this);
     for (;;) {
@@ -254,6 +289,7 @@ RunOutcome Pipeline::wait() {
   pairingWake_.notify();
   if (pairingThread_.joinable()) pairingThread_.join();
   if (alignThread_.joinable()) alignThread_.join();
+  if (qualityThread_.joinable()) qualityThread_.join();
   if (writerThread_.joinable()) writerThread_.join();
   {
     std::lock_guard lock(builderMutex_);
@@ -267,6 +303,7 @@ RunOutcome Pipeline::wait() {
 }
 
 void Pipeline::alignLoop() {
+  applyRealtime(ThreadRole::kAlign);
   std::array<Frame*, kMaxCameras> out{};
   for (;;) {
     const auto seen = alignWake_.epoch();
@@ -325,13 +362,117 @@ void Pipeline::alignLoop() {
     aligned.alignNs = t1 - t0;
     alignTime_.add(t1 - t0);
     setsAligned_.fetch_add(1, std::memory_order_relaxed);
-    if (writeQueue_->push(aligned) != SpscQueue<FrameSet>::PushResult::kPushed) {
+    const AlignedSet item{aligned, maps_->validOverlap, std::numeric_limits<double>::quiet_NaN(),
+                          false};
+    if (qualityQueue_->push(item) != SpscQueue<AlignedSet>::PushResult::kPushed) {
       setsNotStored_.fetch_add(1, std::memory_order_relaxed);
       releaseAligned(aligned);
     }
   }
   alignDone_.store(true, std::memory_order_release);
+  qualityWake_.notify();
+}
+
+void Pipeline::qualityLoop() {
+  for (;;) {
+    const auto seen = qualityWake_.epoch();
+    AlignedSet item;
+    if (!qualityQueue_->tryPop(item)) {
+      if (alignDone_.load(std::memory_order_acquire) && qualityQueue_->depth() == 0) break;
+      qualityWake_.waitFor(seen, 100ms);
+      continue;
+    }
+    const FrameSet& set = item.set;
+    // A disparity from elsewhere (control socket, altitude): track on from there.
+    if (set.disparitySource != DisparitySource::kTracked &&
+        (set.disparityPx != trackerBasePx_ || set.disparitySource != trackerBaseSource_)) {
+      for (auto& t : trackers_) t.reset(set.disparityPx);
+      tRequested_.store(set.disparityPx, std::memory_order_relaxed);
+    }
+    trackerBasePx_ = set.disparityPx;
+    trackerBaseSource_ = set.disparitySource;
+    measureQuality(set, item.overlap, &item.ssim, &item.flagged);
+    trackDisparity(set, item.overlap);
+    if (writeQueue_->push(item) != SpscQueue<AlignedSet>::PushResult::kPushed) {
+      setsNotStored_.fetch_add(1, std::memory_order_relaxed);
+      releaseAligned(set);
+    }
+  }
+  qualityDone_.store(true, std::memory_order_release);
   writerWake_.notify();
+}
+
+void Pipeline::measureQuality(const FrameSet& aligned, const cv::Rect& overlap, double* ssim,
+                              bool* flagged) {
+  *ssim = std::numeric_limits<double>::quiet_NaN();
+  *flagged = false;
+  if (meters_.empty()) return;
+  const std::int64_t t0 = monotonicNs();
+  // The set scores what its worst camera scores.
+  double worst = std::numeric_limits<double>::infinity();
+  for (int c = 1; c < aligned.cameras; ++c) {
+    const double s = meters_[static_cast<std::size_t>(c - 1)].measure(
+        aligned.frames[0]->image, aligned.frames[c]->image, overlap);
+    if (std::isnan(s)) {
+      worst = s;
+      break;
+    }
+    worst = std::min(worst, s);
+  }
+  qualityTime_.add(monotonicNs() - t0);
+  if (std::isnan(worst)) return;
+  *ssim = worst;
+  *flagged = meters_[0].flagged(worst);
+  qualitySummary_->push(worst);
+  const QualityStats q = qualitySummary_->stats();
+  qLast_.store(q.last, std::memory_order_relaxed);
+  qMean_.store(q.mean, std::memory_order_relaxed);
+  qMin_.store(q.min, std::memory_order_relaxed);
+  qWindowCount_.store(q.windowCount, std::memory_order_relaxed);
+  qFlagged_.store(q.flagged, std::memory_order_relaxed);
+  qCount_.store(q.count, std::memory_order_relaxed);
+}
+
+void Pipeline::trackDisparity(const FrameSet& aligned, const cv::Rect& overlap) {
+  if (trackers_.empty() || !trackers_[0].due(aligned.seq)) return;
+  const std::int64_t t0 = monotonicNs();
+  const double inUse = aligned.disparityPx;  // of the maps that made the set
+  const std::int64_t ts = aligned.frames[0]->info.timestampNs != 0
+                              ? aligned.frames[0]->info.timestampNs
+                              : aligned.firstCaptureMonoNs;
+  bool changed = false;
+  std::array<double, kMaxCameras> ready{};
+  int readyCount = 0;
+  for (int c = 1; c < aligned.cameras; ++c) {
+    DisparityTracker& tracker = trackers_[static_cast<std::size_t>(c - 1)];
+    const DisparityTracker::Update u =
+        tracker.update(aligned.frames[0]->image, aligned.frames[c]->image, overlap, inUse, ts);
+    tMeasurements_.fetch_add(1, std::memory_order_relaxed);
+    if (u.measurement.valid) tValid_.fetch_add(1, std::memory_order_relaxed);
+    if (u.inlier) tInliers_.fetch_add(1, std::memory_order_relaxed);
+    if (c == 1) {
+      if (u.measurement.valid) {
+        tMeasured_.store(u.measurement.disparityPx, std::memory_order_relaxed);
+      }
+      tGroundTiles_.store(u.measurement.groundTiles, std::memory_order_relaxed);
+      tReady_.store(u.filterReady, std::memory_order_relaxed);
+      if (u.filterReady) tFiltered_.store(u.filteredPx, std::memory_order_relaxed);
+    }
+    changed = changed || u.changed;
+    if (u.filterReady) ready[static_cast<std::size_t>(readyCount++)] = u.filteredPx;
+  }
+  trackerTime_.add(monotonicNs() - t0);
+  if (!changed || readyCount == 0) return;
+  // One scalar aligns the whole rig: the median of the cameras' estimates.
+  auto mid = ready.begin() + readyCount / 2;
+  std::nth_element(ready.begin(), mid, ready.begin() + readyCount);
+  const double px = *mid;
+  // Rare (a move beyond the threshold); the builder holds its mutex only to
+  // take the request, never while it builds.
+  if (setDisparity(px, DisparitySource::kTracked)) {
+    tChanges_.fetch_add(1, std::memory_order_relaxed);
+    tRequested_.store(px, std::memory_order_relaxed);
+  }
 }
 
 void Pipeline::releaseAligned(const FrameSet& set) {
@@ -340,16 +481,18 @@ void Pipeline::releaseAligned(const FrameSet& set) {
 }
 
 void Pipeline::writerLoop() {
+  applyRealtime(ThreadRole::kWriter);
   std::uint64_t errorsSinceLog = 0;
   std::int64_t lastErrorLogNs = 0;
   for (;;) {
     const auto seen = writerWake_.epoch();
-    FrameSet set;
-    if (!writeQueue_->tryPop(set)) {
-      if (alignDone_.load(std::memory_order_acquire) && writeQueue_->depth() == 0) break;
+    AlignedSet item;
+    if (!writeQueue_->tryPop(item)) {
+      if (qualityDone_.load(std::memory_order_acquire) && writeQueue_->depth() == 0) break;
       writerWake_.waitFor(seen, 100ms);
       continue;
     }
+    const FrameSet& set = item.set;
     if (newSessionRequested_.exchange(false)) {
       (void)session_->close();
       auto next = SessionWriter::open(storageOptions_);
@@ -368,7 +511,8 @@ void Pipeline::writerLoop() {
       continue;
     }
     const StorageCounters before = session_->counters();
-    Status s = session_->write(set);
+    Status s = std::isnan(item.ssim) ? session_->write(set)
+                                     : session_->write(set, item.ssim, item.flagged);
     const StorageCounters& after = session_->counters();
     // Deltas: the writer's counters start again with each session.
     bytesWritten_.fetch_add(after.bytesWritten - before.bytesWritten, std::memory_order_relaxed);
@@ -477,7 +621,8 @@ PipelineSnapshot Pipeline::snapshot() const {
     s.queues.push_back({"cam" + std::to_string(c) + "->pairing", captureQueues_[c]->counters()});
   }
   if (pairQueue_) s.queues.push_back({"pairing->align", pairQueue_->counters()});
-  if (writeQueue_) s.queues.push_back({"align->write", writeQueue_->counters()});
+  if (qualityQueue_) s.queues.push_back({"align->quality", qualityQueue_->counters()});
+  if (writeQueue_) s.queues.push_back({"quality->write", writeQueue_->counters()});
   s.setsPaired = setsPaired_.load(std::memory_order_relaxed);
   s.setsAligned = setsAligned_.load(std::memory_order_relaxed);
   s.setsDroppedNoAlignedBuffer = setsNoAlignedBuffer_.load(std::memory_order_relaxed);
@@ -499,6 +644,29 @@ PipelineSnapshot Pipeline::snapshot() const {
       static_cast<DisparitySource>(disparitySource_.load(std::memory_order_relaxed));
   s.mapSwaps = mapSwaps_.load(std::memory_order_relaxed);
   s.alignTime = alignTime_.summary();
+  s.quality.enabled = options_.quality.enabled;
+  s.quality.scale = options_.quality.downscale;
+  s.quality.window = options_.quality.summaryWindow;
+  s.quality.flagBelow = options_.quality.flagBelow;
+  s.quality.stats.last = qLast_.load(std::memory_order_relaxed);
+  s.quality.stats.mean = qMean_.load(std::memory_order_relaxed);
+  s.quality.stats.min = qMin_.load(std::memory_order_relaxed);
+  s.quality.stats.windowCount = qWindowCount_.load(std::memory_order_relaxed);
+  s.quality.stats.count = qCount_.load(std::memory_order_relaxed);
+  s.quality.stats.flagged = qFlagged_.load(std::memory_order_relaxed);
+  s.quality.cost = qualityTime_.summary();
+  s.tracker.enabled = options_.trackDisparity;
+  s.tracker.everyNFrames = options_.tracker.everyNFrames;
+  s.tracker.measurements = tMeasurements_.load(std::memory_order_relaxed);
+  s.tracker.valid = tValid_.load(std::memory_order_relaxed);
+  s.tracker.inliers = tInliers_.load(std::memory_order_relaxed);
+  s.tracker.changes = tChanges_.load(std::memory_order_relaxed);
+  s.tracker.filterReady = tReady_.load(std::memory_order_relaxed);
+  s.tracker.filteredPx = tFiltered_.load(std::memory_order_relaxed);
+  s.tracker.lastMeasuredPx = tMeasured_.load(std::memory_order_relaxed);
+  s.tracker.lastGroundTiles = tGroundTiles_.load(std::memory_order_relaxed);
+  s.tracker.requestedPx = tRequested_.load(std::memory_order_relaxed);
+  s.tracker.cost = trackerTime_.summary();
   s.latency = latency_.summary();
   s.startedMonoNs = startedMonoNs_;
   return s;

@@ -10,6 +10,8 @@
 #include <thread>
 #include <vector>
 
+#include "daemon/align/disparity_tracker.h"
+#include "daemon/align/quality.h"
 #include "daemon/align/rig_aligner.h"
 #include "daemon/core/frame_pool.h"
 #include "daemon/core/frame_set.h"
@@ -40,6 +42,18 @@ struct PipelineOptions {
   std::int64_t pairingToleranceNs = 0;
   // How long a frame waits for its partners (live mode); 0 = two frame periods.
   std::int64_t pairingMaxWaitNs = 0;
+  // Disparity tracking (`disparity.mode: auto`): on every tracker.everyNFrames-th
+  // set the quality thread measures the ground disparity of each other camera
+  // against the reference from the aligned images and, when the filtered value
+  // moves by more than tracker.thresholdPx, asks the map builder for new maps
+  // (DisparitySource::kTracked). A disparity set over the control path restarts
+  // the tracker from that value.
+  bool trackDisparity = false;
+  TrackerOptions tracker;
+  // Per-set quality: SSIM of the reference against each other camera over the
+  // valid overlap (the minimum over the cameras), on the quality thread; written
+  // to the index and summarised for health. quality.enabled = false: none.
+  QualityOptions quality;
 };
 
 // Why a run ended.
@@ -85,6 +99,30 @@ struct PipelineSnapshot {
   DisparitySource disparitySource = DisparitySource::kFixed;
   std::uint64_t mapSwaps = 0;
   LatencyWindow::Summary alignTime;
+  // Per-set quality (QualityOptions): the rolling summary of the set scores.
+  struct Quality {
+    bool enabled = false;
+    int scale = 1;   // SSIM measured at 1/scale of full resolution
+    int window = 0;  // sets in the rolling summary
+    double flagBelow = 0.0;
+    QualityStats stats;           // last/mean/min over the window; count/flagged ever
+    LatencyWindow::Summary cost;  // quality-thread time per set spent on SSIM
+  } quality;
+  // Disparity tracking (trackDisparity); figures of camera 1's tracker.
+  struct Tracker {
+    bool enabled = false;
+    int everyNFrames = 0;
+    std::uint64_t measurements = 0;  // update() calls (per camera pair)
+    std::uint64_t valid = 0;         // measurements with enough ground tiles
+    std::uint64_t inliers = 0;       // valid and kept by the time filter
+    std::uint64_t changes = 0;       // new disparities asked of the map builder
+    bool filterReady = false;
+    double filteredPx = 0.0;      // camera 1's filtered estimate (when filterReady)
+    double lastMeasuredPx = 0.0;  // camera 1's last valid measurement
+    int lastGroundTiles = 0;
+    double requestedPx = 0.0;     // the disparity last asked for
+    LatencyWindow::Summary cost;  // quality-thread time per measured set
+  } tracker;
   LatencyWindow::Summary latency;  // capture (host receive) -> all files written
   std::int64_t startedMonoNs = 0;
 };
@@ -92,7 +130,13 @@ struct PipelineSnapshot {
 // The frame path: per-camera capture hand-off -> pairing -> align -> write.
 //
 //   source i --(SpscQueue, pool i)--> pairing thread --(SpscQueue<FrameSet>)-->
-//   align thread --(SpscQueue<FrameSet>, aligned pools)--> writer thread
+//   align thread --(SpscQueue<AlignedSet>, aligned pools)--> quality thread
+//   --(SpscQueue<AlignedSet>)--> writer thread
+//
+// The quality thread scores each aligned set (SSIM) and runs the disparity
+// tracker on it; it has a stage of its own because both cost several times
+// the remaps (measured: see the run summary's "quality"/"tracker" cost lines)
+// and would otherwise cap the align thread's rate.
 //
 // Frames come from fixed pools allocated in start() (one raw pool per camera,
 // one aligned pool per camera); queues are bounded and each has an overflow
@@ -140,10 +184,15 @@ class Pipeline {
 
   void pairingLoop();
   void alignLoop();
+  void qualityLoop();
   void writerLoop();
   void mapBuilderLoop();
   void onSourceEnded(int camera, const std::string& reason, bool error);
   void releaseAligned(const FrameSet& set);
+  // Quality and tracking on the quality thread, on one aligned set.
+  void measureQuality(const FrameSet& aligned, const cv::Rect& overlap, double* ssim,
+                      bool* flagged);
+  void trackDisparity(const FrameSet& aligned, const cv::Rect& overlap);
   Status prepareMaps(MapSet& maps) const;
 
   enum class State { kCreated, kRunning, kFinished };
@@ -160,10 +209,19 @@ class Pipeline {
   std::vector<std::unique_ptr<FramePool>> alignedPools_;
   std::vector<std::unique_ptr<SpscQueue<Frame*>>> captureQueues_;
   std::unique_ptr<SpscQueue<FrameSet>> pairQueue_;
-  std::unique_ptr<SpscQueue<FrameSet>> writeQueue_;
+  // An aligned set on its way to the writer, with its quality score.
+  struct AlignedSet {
+    FrameSet set;
+    cv::Rect overlap;   // the valid overlap of the maps that made it
+    double ssim = 0.0;  // NaN: not measured
+    bool flagged = false;
+  };
+  std::unique_ptr<SpscQueue<AlignedSet>> qualityQueue_;
+  std::unique_ptr<SpscQueue<AlignedSet>> writeQueue_;
   std::vector<std::unique_ptr<CameraSink>> sinks_;
   Wakeup pairingWake_;
   Wakeup alignWake_;
+  Wakeup qualityWake_;
   Wakeup writerWake_;
   Wakeup alignedFreed_;  // an aligned frame went back to its pool
 
@@ -196,10 +254,11 @@ class Pipeline {
   std::atomic<int> sourcesEnded_{0};
   std::atomic<bool> pairingDone_{false};
   std::atomic<bool> alignDone_{false};
+  std::atomic<bool> qualityDone_{false};
   std::mutex endMutex_;
   std::condition_variable endCv_;
   RunOutcome outcome_;
-  std::thread pairingThread_, alignThread_, writerThread_, builderThread_;
+  std::thread pairingThread_, alignThread_, qualityThread_, writerThread_, builderThread_;
 
   // Counters.
   std::atomic<std::uint64_t> setsPaired_{0}, setsAligned_{0}, setsNoAlignedBuffer_{0};
@@ -208,6 +267,23 @@ class Pipeline {
   std::atomic<int> storageState_{0};
   std::vector<std::unique_ptr<std::atomic<std::uint64_t>>> unmatched_;
   LatencyWindow alignTime_;
+
+  // Quality and tracking (quality thread only, except the atomics read by
+  // snapshot(); sized in start()).
+  std::vector<SsimMeter> meters_;           // one per other camera
+  std::vector<DisparityTracker> trackers_;  // one per other camera (trackDisparity)
+  std::unique_ptr<QualitySummary> qualitySummary_;
+  std::atomic<double> qLast_{0.0}, qMean_{0.0}, qMin_{0.0};
+  std::atomic<std::uint64_t> qCount_{0}, qFlagged_{0};
+  std::atomic<int> qWindowCount_{0};
+  LatencyWindow qualityTime_;
+  std::atomic<std::uint64_t> tMeasurements_{0}, tValid_{0}, tInliers_{0}, tChanges_{0};
+  std::atomic<bool> tReady_{false};
+  std::atomic<double> tFiltered_{0.0}, tMeasured_{0.0}, tRequested_{0.0};
+  std::atomic<int> tGroundTiles_{0};
+  LatencyWindow trackerTime_;
+  double trackerBasePx_ = 0.0;  // disparity of the last set the trackers saw
+  DisparitySource trackerBaseSource_ = DisparitySource::kFixed;
   LatencyWindow latency_;
   std::int64_t startedMonoNs_ = 0;
 };

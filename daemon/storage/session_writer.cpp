@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
@@ -196,8 +197,64 @@ void tiffUnmap(thandle_t, void*, toff_t) {}
 // (compressed with `codec` at `level`, with horizontal differencing); returns
 // its size, 0 on failure. libtiff's predictor alters the data it is given, so a
 // compressed image goes through `staging`: the borrowed frame stays untouched.
+// An uncompressed one-strip baseline TIFF in the host's byte order, written
+// without libtiff: libtiff allocates about 13 blocks per file (TIFFClientOpen,
+// its directory), and the frame path allocates nothing. The same tags as
+// libtiff writes for it.
+std::size_t encodeTiffUncompressed(const cv::Mat& image, std::vector<std::uint8_t>& buffer) {
+  constexpr std::uint16_t kShort = 3;
+  constexpr std::uint16_t kLong = 4;
+  constexpr int kEntries = 10;
+  constexpr std::size_t kDataOffset = 8 + 2 + kEntries * 12 + 4;
+  const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
+  const std::size_t dataBytes = rowBytes * static_cast<std::size_t>(image.rows);
+  if (dataBytes > 0xFFFFFFFFu - kDataOffset) return 0;
+  if (buffer.size() < kDataOffset + dataBytes) buffer.resize(kDataOffset + dataBytes);
+  std::uint8_t* p = buffer.data();
+  auto put16 = [&](std::uint16_t v) {
+    std::memcpy(p, &v, 2);
+    p += 2;
+  };
+  auto put32 = [&](std::uint32_t v) {
+    std::memcpy(p, &v, 4);
+    p += 4;
+  };
+  auto entry = [&](std::uint16_t tag, std::uint16_t type, std::uint32_t value) {
+    put16(tag);
+    put16(type);
+    put32(1);
+    if (type == kShort) {
+      put16(static_cast<std::uint16_t>(value));  // left-justified in the 4-byte field
+      put16(0);
+    } else {
+      put32(value);
+    }
+  };
+  const bool little = std::endian::native == std::endian::little;
+  *p++ = little ? 'I' : 'M';
+  *p++ = little ? 'I' : 'M';
+  put16(42);
+  put32(8);
+  put16(kEntries);
+  const auto rows = static_cast<std::uint32_t>(image.rows);
+  entry(256, kLong, static_cast<std::uint32_t>(image.cols));   // ImageWidth
+  entry(257, kLong, rows);                                     // ImageLength
+  entry(258, kShort, image.depth() == CV_16U ? 16 : 8);        // BitsPerSample
+  entry(259, kShort, 1);                                       // Compression: none
+  entry(262, kShort, 1);                                       // Photometric: min is black
+  entry(273, kLong, static_cast<std::uint32_t>(kDataOffset));  // StripOffsets
+  entry(277, kShort, 1);                                       // SamplesPerPixel
+  entry(278, kLong, rows);                                     // RowsPerStrip
+  entry(279, kLong, static_cast<std::uint32_t>(dataBytes));    // StripByteCounts
+  entry(284, kShort, 1);                                       // PlanarConfig: contiguous
+  put32(0);                                                    // no next directory
+  for (int y = 0; y < image.rows; ++y, p += rowBytes) std::memcpy(p, image.ptr(y), rowBytes);
+  return kDataOffset + dataBytes;
+}
+
 std::size_t encodeTiff(const cv::Mat& image, TiffCodec codec, int level,
                        std::vector<std::uint8_t>& buffer, std::vector<std::uint8_t>& staging) {
+  if (codec == TiffCodec::kNone) return encodeTiffUncompressed(image, buffer);
   const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
   const std::size_t dataBytes = rowBytes * static_cast<std::size_t>(image.rows);
   std::uint8_t* data = const_cast<std::uint8_t*>(image.ptr<std::uint8_t>(0));
@@ -503,6 +560,7 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   std::string header = "seq";
   for (int i = 0; i < options.cameras; ++i) header += ",t_cam" + std::to_string(i) + "_ns";
   header += ",disparity_px,disparity_source,align_ms,ssim";
+  if (options.ssimScale > 0) header += ",ssim_scale,quality_flag";
   for (int i = 0; i < options.cameras; ++i) header += ",file_cam" + std::to_string(i);
   header += '\n';
   im.indexFd =
@@ -533,7 +591,7 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   }
 
   // Room for the longest row: seq and timestamps (20 digits each), numbers, names.
-  im.row.resize(static_cast<std::size_t>(128 + options.cameras * (24 + 48) + 64));
+  im.row.resize(static_cast<std::size_t>(128 + options.cameras * (24 + 48) + 64 + 16));
   im.encoded.reserve(4u << 20);
   const std::int64_t now = monotonicNs();
   im.lastCommitNs = now;
@@ -625,7 +683,7 @@ Status SessionWriter::fail(const FrameSet& set, int err, std::string what) {
   return Status::error(lastError_);
 }
 
-Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim) {
+Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, bool lowQuality) {
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
   if (state_ == StorageState::kClosed) {
@@ -771,11 +829,18 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim) {
     fits = fits && appendChar(p, end, ',') &&
            appendNumber(p, end, set.frames[static_cast<std::size_t>(i)]->info.timestampNs);
   }
-  fits = fits && appendChar(p, end, ',') && appendFixed(p, end, set.disparityPx, 4) &&
+  fits = fits && appendChar(p, end, ',') && appendFixed(p, end, set.disparityPx, 6) &&
          appendChar(p, end, ',') && appendText(p, end, toString(set.disparitySource)) &&
          appendChar(p, end, ',') &&
          appendFixed(p, end, static_cast<double>(set.alignNs) / 1e6, 3) && appendChar(p, end, ',');
-  if (fits && ssim.has_value() && std::isfinite(*ssim)) fits = appendFixed(p, end, *ssim, 4);
+  const bool scored = ssim.has_value() && std::isfinite(*ssim);
+  if (fits && scored) fits = appendFixed(p, end, *ssim, 4);
+  if (opt.ssimScale > 0) {
+    fits = fits && appendChar(p, end, ',');
+    if (fits && scored) fits = appendNumber(p, end, static_cast<std::uint64_t>(opt.ssimScale));
+    fits = fits && appendChar(p, end, ',');
+    if (fits && scored && lowQuality) fits = appendText(p, end, "low");
+  }
   for (int i = 0; i < opt.cameras; ++i) {
     char rel[256];
     std::snprintf(rel, sizeof rel, "cam%d/%s", i, names[i]);
@@ -919,7 +984,8 @@ Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
   }
 
   const auto header = split(lines[0]);
-  int seqCol = -1, dispCol = -1, srcCol = -1, alignCol = -1, ssimCol = -1;
+  int seqCol = -1, dispCol = -1, srcCol = -1, alignCol = -1, ssimCol = -1, scaleCol = -1,
+      flagCol = -1;
   std::vector<int> tCols, fileCols;
   for (int cam = 0;; ++cam) {
     const std::string t = "t_cam" + std::to_string(cam) + "_ns";
@@ -943,6 +1009,8 @@ Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
     if (header[k] == "disparity_source") srcCol = static_cast<int>(k);
     if (header[k] == "align_ms") alignCol = static_cast<int>(k);
     if (header[k] == "ssim") ssimCol = static_cast<int>(k);
+    if (header[k] == "ssim_scale") scaleCol = static_cast<int>(k);
+    if (header[k] == "quality_flag") flagCol = static_cast<int>(k);
   }
   for (auto [col, name] :
        {std::pair{seqCol, "seq"}, std::pair{dispCol, "disparity_px"},
@@ -990,6 +1058,19 @@ Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
       double v = 0.0;
       if (!parse(ssimCol, v)) return bad(ssimCol);
       row.ssim = v;
+    }
+    if (scaleCol >= 0 && !f[static_cast<std::size_t>(scaleCol)].empty()) {
+      int v = 0;
+      if (!parse(scaleCol, v)) return bad(scaleCol);
+      row.ssimScale = v;
+    }
+    if (flagCol >= 0) {
+      const std::string_view flag = f[static_cast<std::size_t>(flagCol)];
+      if (!flag.empty() && flag != "low") {
+        return Status::error(at + ": field 'quality_flag' value '" + std::string(flag) +
+                             "' is not '' or 'low'");
+      }
+      row.lowQuality = flag == "low";
     }
     row.disparitySource = std::string(f[static_cast<std::size_t>(srcCol)]);
     for (int c : fileCols) row.files.emplace_back(f[static_cast<std::size_t>(c)]);

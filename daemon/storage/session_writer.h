@@ -78,6 +78,10 @@ struct StorageOptions {
   FsyncPolicy fsync = FsyncPolicy::kIndex;
   // kIndex: the longest time between two commits.
   std::int64_t fsyncIntervalMs = 1000;
+  // > 0: the index also gets the columns ssim_scale (this value: SSIM measured
+  // at 1/ssimScale of full resolution) and quality_flag ("low" for a set whose
+  // score fell below the quality threshold; it is stored all the same).
+  int ssimScale = 0;
 };
 
 // The writer's state machine: open() -> kWriting; a set that fails for lack of
@@ -104,7 +108,8 @@ struct StorageCounters {
 // Writes a recording session: a directory `<root>/<UTC time>[-n]/` holding
 // cam<i>/<seq>.<ext> per camera and index.csv with one row per frame set:
 //   seq,t_cam0_ns,...,disparity_px,disparity_source,align_ms,ssim,file_cam0,...
-// (ssim empty when not computed). A file appears under its final name only when
+// (ssim empty when not computed; with ssimScale > 0 the columns
+// ssim_scale,quality_flag follow ssim). A file appears under its final name only when
 // complete (written to a temporary name beginning with '.' and ending in ".tmp",
 // then renamed); an index row is appended only after all its files are in
 // place, as one write() of a whole line (a failed append is cut back), so the
@@ -123,11 +128,12 @@ class SessionWriter {
   SessionWriter& operator=(const SessionWriter&) = delete;
 
   // Writes one aligned set (images from set.frames[0..cameras)) with its quality
-  // score, if one was computed. On error nothing of the set stays under a final
-  // name, no row is written, the set is counted as not stored, and the returned
+  // score, if one was computed (lowQuality: flagged in the index). On error
+  // nothing of the set stays under a final name, no row is written, the set is counted as not stored, and the returned
   // error names the path and the errno. In kFull the call touches nothing on
   // disk (except a due free-space check) and returns an error.
-  Status write(const FrameSet& set, std::optional<double> ssim = std::nullopt);
+  Status write(const FrameSet& set, std::optional<double> ssim = std::nullopt,
+               bool lowQuality = false);
   // Makes the session durable (syncfs) and closes the index. Also done by the
   // destructor.
   Status close();
@@ -152,7 +158,8 @@ class SessionWriter {
 
 // Reads index.csv back (for tools and tests). A torn last line (no newline, or
 // fewer columns than the header) is ignored; a malformed line elsewhere is an
-// error naming the line and the field. The ssim column is optional.
+// error naming the line and the field. The ssim, ssim_scale and quality_flag
+// columns are optional.
 struct IndexRow {
   std::uint64_t seq = 0;
   std::vector<std::int64_t> timestampsNs;
@@ -160,6 +167,8 @@ struct IndexRow {
   std::string disparitySource;
   double alignMs = 0.0;
   std::optional<double> ssim;
+  std::optional<int> ssimScale;  // column ssim_scale
+  bool lowQuality = false;       // column quality_flag == "low"
   std::vector<std::string> files;
 };
 Result<std::vector<IndexRow>> readIndex(const std::filesystem::path& indexCsv);

@@ -8,6 +8,7 @@
 
 #include "daemon/core/status.h"
 #include "drivers/frame_source.h"
+#include "drivers/gpio/rig_trigger.h"
 #include "drivers/gpio/trigger_log.h"
 
 struct gpiod_chip;
@@ -65,30 +66,30 @@ struct GpioTriggerOptions {
 // Thread safety: open/start/stop from the control thread; log() and
 // counters() from any thread. The trigger owns its chip handle, line request
 // and thread; the log lives as long as the trigger.
-class GpioTrigger {
+class GpioTrigger final : public RigTrigger {
  public:
   explicit GpioTrigger(GpioTriggerOptions options);
-  ~GpioTrigger();
+  ~GpioTrigger() override;
   GpioTrigger(const GpioTrigger&) = delete;
   GpioTrigger& operator=(const GpioTrigger&) = delete;
 
   // Opens the chip, finds the line and requests it (output driven inactive, or
   // edge events). Errors name the chip, the line and the reason.
-  Status open();
-  Status start();
-  void stop();
+  Status open() override;
+  Status start() override;
+  void stop() override;
 
-  const TriggerLog& log() const { return log_; }
+  const TriggerLog& log() const override { return log_; }
   // Nominal trigger period (master), 0 in slave mode.
   std::int64_t periodNs() const;
-  std::string name() const;  // e.g. "gpio:gpiochip0:12"
+  std::string name() const override;  // e.g. "gpio:gpiochip0:12"
   // "pulses" / "events", "missed_slots", "set_errors", "read_errors",
   // "realtime_stamps", "lost" (0 or 1).
-  SourceCounters counters() const;
+  SourceCounters counters() const override;
   // The line's chip went away while running (see above). Any thread.
-  bool lost() const { return lost_.load(std::memory_order_acquire); }
+  bool lost() const override { return lost_.load(std::memory_order_acquire); }
   // Why, once lost() is true; "" before. Control thread, after lost() or stop().
-  std::string lostReason() const;
+  std::string lostReason() const override;
 
  private:
   void runMaster();

@@ -1,6 +1,8 @@
 #include "drivers/replay/replay_source.h"
 
+#include <fcntl.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cctype>
@@ -128,6 +130,55 @@ Result<std::vector<std::int64_t>> readTimestampsCsv(const fs::path& path) {
     out.push_back(v);
   }
   return out;
+}
+
+// Reads a binary PGM (P5) with maxval 255 (8-bit) or 65535 (16-bit) straight
+// into `dst`, which must already have its size and depth and be continuous:
+// no allocation, unlike cv::imread (about 50 per frame). False for anything
+// else (comments in the header, another maxval, a short file): the caller then
+// decodes with cv::imread, which reports what is wrong.
+bool readPgmInto(const fs::path& path, cv::Mat& dst) {
+  if (dst.empty() || !dst.isContinuous() || dst.channels() != 1 ||
+      (dst.depth() != CV_8U && dst.depth() != CV_16U)) {
+    return false;
+  }
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  char head[64];
+  const ssize_t got = ::pread(fd, head, sizeof head, 0);
+  bool ok = got > 2 && head[0] == 'P' && head[1] == '5';
+  long fields[3] = {};
+  std::size_t pos = 2;
+  for (int k = 0; ok && k < 3; ++k) {
+    // Exactly one whitespace after maxval; any amount before each field.
+    while (pos < static_cast<std::size_t>(got) &&
+           std::isspace(static_cast<unsigned char>(head[pos]))) {
+      ++pos;
+    }
+    const auto [end, ec] = std::from_chars(head + pos, head + got, fields[k]);
+    ok = ec == std::errc() && end != head + pos && end < head + got &&
+         std::isspace(static_cast<unsigned char>(*end));
+    pos = static_cast<std::size_t>(end - head) + 1;
+  }
+  const bool wide = dst.depth() == CV_16U;
+  ok = ok && fields[0] == dst.cols && fields[1] == dst.rows && fields[2] == (wide ? 65535 : 255);
+  const std::size_t bytes = dst.total() * dst.elemSize();
+  std::size_t done = 0;
+  while (ok && done < bytes) {
+    const ssize_t n = ::pread(fd, dst.data + done, bytes - done, static_cast<off_t>(pos + done));
+    if (n < 0 && errno == EINTR) continue;
+    ok = n > 0;
+    if (ok) done += static_cast<std::size_t>(n);
+  }
+  ::close(fd);
+  if (ok && wide) {
+    // PGM stores 16-bit samples most significant byte first.
+    auto* p = reinterpret_cast<std::uint16_t*>(dst.data);
+    for (std::size_t k = 0; k < dst.total(); ++k) {
+      p[k] = static_cast<std::uint16_t>((p[k] >> 8) | (p[k] << 8));
+    }
+  }
+  return ok;
 }
 
 }  // namespace
@@ -259,6 +310,14 @@ Status ReplaySource::open() {
           " rows for " + std::to_string(frameCount_) + " frames of '" + options_.path +
           "' (the rows end before line " + std::to_string(im.timestamps.size() + 2) + ")");
     }
+    // Rows are matched to images by position: with one image missing, every
+    // later frame would carry the next one's timestamp and pair wrongly.
+    if (!im.isVideo && static_cast<std::int64_t>(im.timestamps.size()) > frameCount_) {
+      return Status::error("timestamps '" + csv.string() +
+                           "': " + std::to_string(im.timestamps.size()) + " rows for " +
+                           std::to_string(frameCount_) + " images in '" + options_.path +
+                           "' (an image is missing, or the file is of another recording)");
+    }
     if (im.timestamps.empty()) {
       return Status::error("timestamps '" + csv.string() + "': no rows after the header");
     }
@@ -331,11 +390,14 @@ void ReplaySource::run(FrameSink* sink) {
   for (std::int64_t i = 0;; ++i) {
     if (stopRequested_.load(std::memory_order_acquire)) return;
 
-    // 1. Read and decode frame i ahead of its delivery time.
-    std::string fileName;
+    // 1. Read and decode frame i ahead of its delivery time. The file name is
+    // only formatted for a message (a string per frame would allocate).
+    auto fileName = [&] {
+      return im.isVideo ? "frame " + std::to_string(i)
+                        : im.files[static_cast<std::size_t>(i)].string();
+    };
     bool haveFrame = false;
     if (im.isVideo) {
-      fileName = "frame " + std::to_string(i);
       if (im.firstPending) {
         im.firstPending = false;
         haveFrame = !im.decoded.empty();
@@ -357,11 +419,14 @@ void ReplaySource::run(FrameSink* sink) {
         endWith(im.label + ": end of recording after " + std::to_string(i) + " frames", false);
         return;
       }
-      fileName = im.files[static_cast<std::size_t>(i)].string();
-      if (i > 0) im.decoded = cv::imread(fileName, cv::IMREAD_UNCHANGED);  // frame 0: from open()
+      // Frame 0: decoded by open(). A PGM is read into the same buffer.
+      const fs::path& file = im.files[static_cast<std::size_t>(i)];
+      if (i > 0 && !readPgmInto(file, im.decoded)) {
+        im.decoded = cv::imread(file.string(), cv::IMREAD_UNCHANGED);
+      }
       if (im.decoded.empty()) {
-        endWith(im.label + ": frame " + std::to_string(i) + ofCount + " unreadable: '" + fileName +
-                    "' is missing, not an image or corrupt",
+        endWith(im.label + ": frame " + std::to_string(i) + ofCount + " unreadable: '" +
+                    fileName() + "' is missing, not an image or corrupt",
                 true);
         return;
       }
@@ -369,7 +434,7 @@ void ReplaySource::run(FrameSink* sink) {
     const int ch = im.decoded.channels();
     if (im.decoded.size() != size_ || CV_MAKETYPE(im.decoded.depth(), 1) != type_ ||
         (ch != 1 && ch != 3 && ch != 4)) {
-      endWith(im.label + ": frame " + std::to_string(i) + " ('" + fileName + "') is " +
+      endWith(im.label + ": frame " + std::to_string(i) + " ('" + fileName() + "') is " +
                   std::to_string(im.decoded.cols) + "x" + std::to_string(im.decoded.rows) + " " +
                   depthName(im.decoded.depth()) + "x" + std::to_string(ch) +
                   ", unlike the first frame (" + std::to_string(size_.width) + "x" +

@@ -12,16 +12,12 @@ alignd_set_warnings(alignd_bench_common)
 
 # Alignment: the published path, the fused path (cv::remap and the fast kernel),
 # single remaps at both depths, a memcpy floor, fresh vs pre-faulted buffers,
-# map building.
+# map building, disparity estimation and quality scoring.
 add_executable(bench_align bench_align.cpp)
-target_link_libraries(bench_align PRIVATE alignd_bench_common alignd::remap)
+target_link_libraries(bench_align PRIVATE alignd_bench_common alignd::remap alignd::tracking)
 alignd_set_warnings(bench_align)
 
 # Storage: one frame per format through SessionWriter, bytes per frame.
 add_executable(bench_storage bench_storage.cpp)
 target_link_libraries(bench_storage PRIVATE alignd_bench_common alignd::storage)
 alignd_set_warnings(bench_storage)
-
-# Disparity estimation and quality scoring: their benchmarks go here
-# (bench_disparity.cpp, bench_quality.cpp) once daemon/align has the estimator
-# and the scorer; same sizes and thread settings, built on bench_common.

@@ -4,7 +4,8 @@
 // per camera, shift folded into the map) through cv::remap and through the
 // fast kernel, single remaps at 8 and 16 bit, a memcpy of the same bytes as
 // the floor, fresh (first-touch) against pre-faulted output buffers, and map
-// building. Outputs are pre-sized unless the name says "Fresh".
+// building, disparity estimation (DisparityTracker) and quality scoring
+// (SsimMeter). Outputs are pre-sized unless the name says "Fresh".
 #include <sys/mman.h>
 
 #include <cstring>
@@ -17,6 +18,8 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "daemon/align/disparity_tracker.h"
+#include "daemon/align/quality.h"
 #include "daemon/align/rig_aligner.h"
 #include "daemon/remap/fast_remapper.h"
 #include "daemon/remap/remapper.h"
@@ -314,7 +317,87 @@ BENCHMARK(BM_BuildFusedMaps)->Apply(sizesAndThreads);
 BENCHMARK(BM_BuildFastPlans)->Apply(sizesAndThreads);
 BENCHMARK(BM_BuildPublishedMaps)->Apply(sizesAndThreads);
 
-// Disparity estimation and quality scoring: see tests/bench/CMakeLists.txt.
+// ---- per-set analysis on the aligned images --------------------------------
+
+// An aligned pair as the frame path hands it on: the reference's ground and the
+// same ground 0.4 px further along the baseline (a residual disparity to find),
+// with the valid overlap of the fused maps.
+struct AlignedPair {
+  cv::Mat reference, other;
+  cv::Rect overlap;
+};
+
+AlignedPair alignedPair(const Rig& r) {
+  AlignedPair p;
+  p.reference = r.src8[0];
+  const cv::Vec2d s = r.aligner->shiftPerPixel(1) * (0.4 / cv::norm(r.aligner->shiftPerPixel(1)));
+  cv::warpAffine(p.reference, p.other, cv::Matx23d(1, 0, s[0], 0, 1, s[1]), r.size,
+                 cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  p.overlap = r.fused->validOverlap;
+  return p;
+}
+
+// w, h, threads, downscale: both sizes and thread settings at the default
+// downscale (2), and 1 and 4 at 1280x1024 on one thread.
+void sizesThreadsScales(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"w", "h", "threads", "scale"});
+  for (const auto& wh : {std::pair{1280, 1024}, std::pair{2048, 2048}}) {
+    for (const int t : {1, kAllThreads}) b->Args({wh.first, wh.second, t, 2});
+  }
+  b->Args({1280, 1024, 1, 1})->Args({1280, 1024, 1, 4});
+  b->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
+}
+
+// One SSIM score of a pair over the valid overlap (SsimMeter::measure: shrink,
+// Gaussian moments, average), what the frame path runs per set per camera.
+void BM_QualitySsim(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  const AlignedPair p = alignedPair(r);
+  QualityOptions o;
+  o.downscale = static_cast<int>(state.range(3));
+  auto meter = SsimMeter::create(o, r.size, CV_8UC1);
+  if (!meter) {
+    state.SkipWithError(meter.message().c_str());
+    return;
+  }
+  double score = 0.0;
+  for (auto _ : state) {
+    score = meter->measure(p.reference, p.other, p.overlap);
+    benchmark::DoNotOptimize(score);
+  }
+  state.counters["threads"] = threads;
+  state.counters["ssim"] = score;
+}
+
+// One disparity measurement of a pair (DisparityTracker::measure: band,
+// pyramid, per-tile phase correlation with two refinements, ground cluster),
+// what the frame path runs on every TrackerOptions::everyNFrames-th set.
+void BM_DisparityMeasure(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  const AlignedPair p = alignedPair(r);
+  TrackerOptions o;
+  o.downscale = static_cast<int>(state.range(3));
+  auto tracker =
+      DisparityTracker::create(o, r.size, CV_8UC1, r.aligner->shiftPerPixel(1), kBenchDisparityPx);
+  if (!tracker) {
+    state.SkipWithError(tracker.message().c_str());
+    return;
+  }
+  DisparityMeasurement m;
+  for (auto _ : state) {
+    m = tracker->measure(p.reference, p.other, p.overlap, kBenchDisparityPx);
+    benchmark::DoNotOptimize(m);
+  }
+  state.counters["threads"] = threads;
+  state.counters["valid"] = m.valid ? 1 : 0;
+  state.counters["ground_tiles"] = m.groundTiles;
+  state.counters["residual_px"] = m.residualPx;
+}
+
+BENCHMARK(BM_QualitySsim)->Apply(sizesThreadsScales);
+BENCHMARK(BM_DisparityMeasure)->Apply(sizesThreadsScales);
 
 }  // namespace
 }  // namespace alignd::bench

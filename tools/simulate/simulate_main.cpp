@@ -34,14 +34,16 @@ int fail(const std::string& message) {
   return 1;
 }
 
-std::string frameName(int i, int digits) {
+std::string frameName(int i, int digits, const std::string& ext = "png") {
   char buf[32];
-  std::snprintf(buf, sizeof buf, "%0*d.png", digits, i);
+  std::snprintf(buf, sizeof buf, "%0*d.%s", digits, i, ext.c_str());
   return buf;
 }
 
 bool writeImage(const fs::path& path, const cv::Mat& image) {
-  // Fast PNG compression: these are scratch flights, not archives.
+  // Fast PNG compression: these are scratch flights, not archives. A .pgm is
+  // binary PGM (no compression, the cheapest to replay).
+  if (path.extension() == ".pgm") return cv::imwrite(path.string(), image);
   return cv::imwrite(path.string(), image, {cv::IMWRITE_PNG_COMPRESSION, 1});
 }
 
@@ -118,6 +120,7 @@ int main(int argc, char** argv) {
   int width = 1280;
   int height = 1024;
   int supersample = 2;
+  std::string format = "png";
   app.add_option("--out", outDir, "output directory")->required();
   app.add_option("--frames", flight.frames, "frames per camera")->check(CLI::Range(1, 1000000));
   app.add_option("--fps", flight.fps, "frame rate (Hz)")->check(CLI::PositiveNumber);
@@ -132,6 +135,8 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber);
   app.add_option("--seed", seed, "scene, jitter and noise seed");
   app.add_option("--bits", bits, "output depth")->check(CLI::IsMember({8, 16}));
+  app.add_option("--format", format, "frame file format (png or pgm)")
+      ->check(CLI::IsMember({"png", "pgm"}));
   app.add_option("--jitter-deg", flight.jitterDeg, "per-frame attitude jitter sigma (deg)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--chessboard-pairs", chessboardPairs, "chessboard views to render")
@@ -192,7 +197,7 @@ int main(int argc, char** argv) {
     for (int c = 0; c < 2; ++c) {
       const cv::Mat image =
           caster.renderGround(c, f.pose, scene, settings, static_cast<std::uint64_t>(f.frame));
-      const fs::path file = out / ("cam" + std::to_string(c)) / frameName(f.frame, digits);
+      const fs::path file = out / ("cam" + std::to_string(c)) / frameName(f.frame, digits, format);
       if (!writeImage(file, image)) return fail(file.string() + ": cannot write image");
     }
     GroundTruthRow row;

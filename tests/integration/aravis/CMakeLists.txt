@@ -17,3 +17,17 @@ if(TARGET alignd_driver_aravis)
     TIMEOUT 300)
   add_dependencies(test_alignd_fake_gige alignd)
 endif()
+
+if(TARGET alignd_driver_aravis)
+  # config/fake-gige.yaml as shipped, and camera faults (a camera that stops
+  # answering, incomplete frames), read through the health socket.
+  alignd_add_gtest(test_alignd_camera_faults
+    SOURCES alignd_camera_faults_test.cpp
+    LIBS alignd::storage alignd::test_support nlohmann_json::nlohmann_json
+    LABELS "integration"
+    TIMEOUT 400)
+  add_dependencies(test_alignd_camera_faults alignd)
+  if(TARGET PkgConfig::GPIOD)
+    target_compile_definitions(test_alignd_camera_faults PRIVATE ALIGND_TEST_HAVE_GPIO)
+  endif()
+endif()

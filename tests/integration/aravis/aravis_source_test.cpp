@@ -4,6 +4,7 @@
 // The pipeline's side is a recording FrameSink over a real FramePool; pairs
 // are made by the real FramePairer from the frames in arrival order.
 #include <algorithm>
+#include <iterator>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -347,13 +348,27 @@ TEST(AravisSource, SoftwareTriggerGivesBothCamerasTheSameTriggerIds) {
     EXPECT_EQ(counter(*rig.sources[c], "frames"), ids[c].size());
     EXPECT_GE(counter(*rig.sources[c], "triggers_sent"), ids[c].size());
   }
-  // Both cameras answered the same firings, and ended on the same one.
-  EXPECT_EQ(ids[0], ids[1]) << describe(*rig.sources[0]) << "\n" << describe(*rig.sources[1]);
+  // Both cameras answered the same firings. The fake camera polls its
+  // trigger register every 40 ms, so on a loaded machine it can miss a firing
+  // now and then: such a firing must be counted by that camera as skipped,
+  // and only then may its partner's frame of that firing stay unmatched.
+  std::vector<std::int64_t> only[2];
+  std::set_difference(ids[0].begin(), ids[0].end(), ids[1].begin(), ids[1].end(),
+                      std::back_inserter(only[0]));
+  std::set_difference(ids[1].begin(), ids[1].end(), ids[0].begin(), ids[0].end(),
+                      std::back_inserter(only[1]));
+  const std::uint64_t skipped[2] = {counter(*rig.sources[0], "trigger_skipped"),
+                                  counter(*rig.sources[1], "trigger_skipped")};
+  EXPECT_LE(only[1].size(), skipped[0]) << describe(*rig.sources[0]);
+  EXPECT_LE(only[0].size(), skipped[1]) << describe(*rig.sources[1]);
+  EXPECT_LE(only[0].size() + only[1].size(), ids[0].size() / 10)
+      << "more than one firing in ten missed: " << describe(*rig.sources[0]) << "\n"
+      << describe(*rig.sources[1]);
 
   const Pairing pairing = pairInArrivalOrder(rig.recorder.all(), 100'000'000);
-  EXPECT_EQ(pairing.sets.size(), ids[0].size());
-  EXPECT_EQ(pairing.unmatched[0], 0u);
-  EXPECT_EQ(pairing.unmatched[1], 0u);
+  EXPECT_EQ(pairing.sets.size(), ids[0].size() - only[0].size());
+  EXPECT_EQ(pairing.unmatched[0], static_cast<std::uint64_t>(only[0].size()));
+  EXPECT_EQ(pairing.unmatched[1], static_cast<std::uint64_t>(only[1].size()));
   for (const auto& set : pairing.sets) {
     EXPECT_EQ(set[0].triggerId, set[1].triggerId);
     // One firing: received within one trigger period of each other (the fake

@@ -210,6 +210,12 @@ class FakeCamera {
     pid_ = -1;
   }
 
+  // Sends a signal and leaves the process be (SIGSTOP: the camera stops
+  // answering without closing anything; SIGCONT: it carries on).
+  void signal(int sig) const {
+    if (pid_ > 0) ::kill(pid_, sig);
+  }
+
   const std::string& address() const { return address_; }
   const std::string& serial() const { return serial_; }
 

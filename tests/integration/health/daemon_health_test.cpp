@@ -104,7 +104,7 @@ TEST_F(DaemonHealthTest, StatusDocumentHasEveryFieldWithSaneValues) {
   }
   EXPECT_EQ(s["pairs"]["unmatched"], 0);
   EXPECT_GE(s["pairs"]["aligned"].get<std::uint64_t>(), written(s));
-  ASSERT_EQ(s["queues"].size(), 4u);
+  ASSERT_EQ(s["queues"].size(), 5u);  // 2 capture, pairing->align, align->quality, quality->write
   for (const json& q : s["queues"]) {
     EXPECT_TRUE(q["name"].is_string());
     EXPECT_LE(q["depth"].get<int>(), q["capacity"].get<int>());
@@ -118,6 +118,13 @@ TEST_F(DaemonHealthTest, StatusDocumentHasEveryFieldWithSaneValues) {
   EXPECT_EQ(s["disparity"]["source"], "altitude");
   EXPECT_GT(s["disparity"]["px"].get<double>(), 1.0);
   EXPECT_NEAR(s["disparity"]["altitude_m"].get<double>(), 80.0, 1e-6);
+  // Per-set SSIM (on by default, at 1/2 scale): every written set was scored.
+  ASSERT_TRUE(s["quality"].is_object()) << s.dump();
+  EXPECT_EQ(s["quality"]["scale"], 2);
+  EXPECT_GE(s["quality"]["scored"].get<std::uint64_t>(), written(s));
+  EXPECT_GT(s["quality"]["window"].get<int>(), 0);
+  EXPECT_GE(s["quality"]["mean"].get<double>(), s["quality"]["min"].get<double>());
+  EXPECT_TRUE(s["disparity"]["tracker"].is_null());  // not in mode auto
   const std::filesystem::path session = s["storage"]["session"].get<std::string>();
   EXPECT_TRUE(std::filesystem::is_directory(session)) << session;
   EXPECT_EQ(session.parent_path(), d->outRoot());

@@ -84,13 +84,13 @@ std::vector<std::string> replayArgs(const fs::path& out, std::vector<std::string
   return args;
 }
 
-struct Run {
+struct Replayed {
   fs::path session;
   std::vector<IndexRow> rows;
 };
 
-Run replay(const fs::path& out, std::vector<std::string> disparity) {
-  Run r;
+Replayed replay(const fs::path& out, std::vector<std::string> disparity) {
+  Replayed r;
   const RunResult p = run(replayArgs(out, std::move(disparity)));
   EXPECT_EQ(p.code, 0) << p.out << p.err;
   r.session = sessionOf(p.out);
@@ -120,9 +120,9 @@ TEST(TrackingEndToEnd, AutoFindsTheGroundDisparityFromAWrongStartAndScoresEveryS
   ASSERT_EQ(truth.size(), static_cast<std::size_t>(kFrames));
   TempDir outAuto("alignd-track");
   TempDir outFixed("alignd-track");
-  const Run tracked = replay(
+  const Replayed tracked = replay(
       outAuto.path(), {"--disparity", "auto", "--start-disparity", std::to_string(kWrongPx)});
-  const Run fixed = replay(outFixed.path(), {"--disparity", std::to_string(kWrongPx)});
+  const Replayed fixed = replay(outFixed.path(), {"--disparity", std::to_string(kWrongPx)});
   ASSERT_EQ(tracked.rows.size(), static_cast<std::size_t>(kFrames));
   ASSERT_EQ(fixed.rows.size(), static_cast<std::size_t>(kFrames));
 
@@ -143,7 +143,7 @@ TEST(TrackingEndToEnd, AutoFindsTheGroundDisparityFromAWrongStartAndScoresEveryS
 
   // Every set is scored (at the configured 1/2 scale) and flagged where it
   // scores below the default threshold 0.80; flagged sets are stored.
-  for (const Run* r : {&tracked, &fixed}) {
+  for (const Replayed* r : {&tracked, &fixed}) {
     for (const IndexRow& row : r->rows) {
       ASSERT_TRUE(row.ssim.has_value()) << "seq " << row.seq;
       EXPECT_EQ(row.ssimScale.value_or(0), 2) << "seq " << row.seq;
@@ -163,7 +163,7 @@ TEST(TrackingEndToEnd, AutoFindsTheGroundDisparityFromAWrongStartAndScoresEveryS
 
 TEST(TrackingEndToEnd, QualityCanBeTurnedOffAndThenTheIndexHasNoScores) {
   TempDir out("alignd-track");
-  const Run r = replay(out.path(), {"--disparity", std::to_string(kWrongPx), "--no-quality"});
+  const Replayed r = replay(out.path(), {"--disparity", std::to_string(kWrongPx), "--no-quality"});
   ASSERT_EQ(r.rows.size(), static_cast<std::size_t>(kFrames));
   for (const IndexRow& row : r.rows) {
     EXPECT_FALSE(row.ssim.has_value());
@@ -227,7 +227,9 @@ TEST(TrackingConfig, AutoModeFromAConfigFileTracks) {
   EXPECT_EQ(rows->back().ssimScale.value_or(0), 4);
   for (const IndexRow& row : rows.value()) {
     ASSERT_TRUE(row.ssim.has_value());
-    if (std::fabs(*row.ssim - 0.5) > 1e-4) EXPECT_EQ(row.lowQuality, *row.ssim < 0.5);
+    if (std::fabs(*row.ssim - 0.5) > 1e-4) {
+      EXPECT_EQ(row.lowQuality, *row.ssim < 0.5);
+    }
   }
 }
 

@@ -163,7 +163,7 @@ TEST_P(StorageFormats, FilesReadBackToTheSamePixelsAndTheIndexMatches) {
     ASSERT_EQ(row.timestampsNs.size(), 2u);
     EXPECT_EQ(row.timestampsNs[1],
               1'700'000'000'000'000'000 + static_cast<std::int64_t>(r) * 50'000'000 + 1);
-    EXPECT_NEAR(row.disparityPx, 12.3457 + static_cast<double>(r), 1e-9);
+    EXPECT_NEAR(row.disparityPx, 12.345679 + static_cast<double>(r), 1e-9);
     EXPECT_EQ(row.disparitySource, "tracked");
     EXPECT_NEAR(row.alignMs, 15.240, 1e-9);
     EXPECT_FALSE(row.ssim.has_value()) << "no score given: the column stays empty";

@@ -1,0 +1,114 @@
+# alignd daemon configuration — every field, with its default and range.
+# Relative paths are relative to the directory of this file.
+# Start: alignd --config /etc/alignd/alignd.yaml
+# A wrong field stops alignd at start with exit code 2 and a message naming it.
+
+# Calibration of the rig (OpenCV FileStorage YAML/XML, the names of OpenCV's
+# stereo calibration sample: M1 D1 M2 D2 (or K1 D1 K2 D2), R T, image_width and
+# image_height (or imageSize); a third camera: M3 D3 R_13 T_13, ...).
+# Required. Either one file, or the sample's two files:
+#   calibration: {intrinsics: intrinsics.yml, extrinsics: extrinsics.yml}
+calibration: calibration-example.yml
+
+# The cameras, reference first (camera 0); every other camera is aligned to it.
+# 2 to 8 entries. Each has `source:` (replay, aravis, v4l2) and a section of
+# the same name with that source's fields.
+cameras:
+  - name: nir-left          # optional, for people
+    source: replay
+    replay:
+      # A video file (FFV1/MKV, AVI, MP4 through FFmpeg) or a directory of
+      # images (PNG, TIFF, PGM; 8 or 16 bit mono) taken in name order. Required.
+      path: ../demo-out/flight/cam0
+      # Per-frame timestamps: CSV with a header and a column timestamp_ns (UTC).
+      # Default: <dir>/timestamps.csv or <video>.csv when present.
+      # timestamps: ../demo-out/flight/cam0/timestamps.csv
+      rate: 0               # frames per second; 0 = the recorded rate (default 0)
+      fast: false           # true: as fast as the pipeline takes frames (default false)
+  - name: nir-right
+    source: replay
+    replay:
+      path: ../demo-out/flight/cam1
+  # A GigE Vision / USB3 Vision camera through Aravis 0.8 (source: aravis):
+  # - source: aravis
+  #   aravis:
+  #     # Which camera: one of address, device_id, serial is required.
+  #     address: 192.168.10.11   # IPv4; opened directly, no discovery (loopback, routed)
+  #     # device_id: Basler-21234567   # Aravis id (arv-tool-0.8), found by discovery; not with address
+  #     serial: "21234567"       # alone: found by discovery; with address/device_id: checked
+  #                              # after opening, so swapped IP settings are an error
+  #     pixel_format: Mono8      # Mono8 | Mono10 | Mono12 | Mono16 (10..16 bit kept as 16 bit) (default Mono8)
+  #     region: {x: 0, y: 0, width: 0, height: 0}  # sensor region; width/height 0 = the largest from x/y
+  #     exposure_us: 2000        # 1..1e8 µs, auto exposure off; absent: the camera's setting
+  #     gain: 0                  # 0..1000 in the camera's unit (mostly dB), auto gain off; absent: keep
+  #     frame_rate: 5            # free_run/hardware: AcquisitionFrameRate; absent: the camera's setting
+  #     trigger:
+  #       mode: software         # free_run | software | hardware (default free_run)
+  #       rate: 5                # software (required): alignd sends TriggerSoftware to every
+  #                              # software-triggered camera together at this rate (Hz, the same
+  #                              # for all); frames carry the firing's trigger id, pairs match by it
+  #       # source: Line1        # hardware: TriggerSource (default Line1)
+  #       # activation: RisingEdge   # hardware: TriggerActivation (default RisingEdge)
+  #     buffers: 8               # stream buffers allocated at (re)connection, 2..64 (default 8)
+  #     packet_resend: true      # GigE: ask for lost packets again (default true); frames still
+  #                              # incomplete are counted by status and never aligned
+  #     reconnect: {initial_ms: 500, max_ms: 5000}  # after control-lost: retry, doubling up to max
+
+# The disparity between camera 0 and camera 1 for the ground, in rectified
+# pixels; every further camera is shifted by its own baseline's share.
+disparity:
+  mode: altitude            # fixed | altitude (default fixed)
+  # px: 14.0                # mode fixed: the disparity in pixels, -1000..1000 (default 0)
+  altitude_m: 80            # mode altitude: height above flat ground (m), d = f*B/Z; 0.5..100000
+
+# The frame path: pools and queues are allocated once at start.
+pipeline:
+  raw_frames_per_camera: 8  # raw frames per camera in the pool, 2..256 (default 8)
+  aligned_sets: 4           # aligned frame sets in the pool, 1..256 (default 4)
+  queue_depth: 4            # depth of every queue between stages, 1..1024 (default 4)
+  # What a full queue or an empty pool does: drop_newest (count and drop the
+  # incoming frame; capture never stalls: live cameras) or block (the producer
+  # waits; a replay loses nothing). Default: block when every camera is a
+  # replay, else drop_newest.
+  # overflow: drop_newest
+  # The remap kernel: fast (SIMD through Highway, bit-identical to cv::remap
+  # on the same fixed-point maps, several times cheaper) or opencv (cv::remap).
+  remap: fast               # default fast
+  pairing_tolerance_ms: 0   # frames closer than this pair; 0 = a quarter of the frame period (default 0)
+  pairing_max_wait_ms: 0    # live: how long a frame waits for its partners; 0 = two frame periods
+
+# Where aligned frames go: one directory per recording session under `root`.
+storage:
+  root: /var/lib/alignd     # output root (default /var/lib/alignd); --out overrides
+  format: pgm               # pgm | tiff | png (default pgm; all lossless)
+  png_level: 1              # PNG compression 0..9 (default 1)
+  preview_every: 0          # overlay preview (reference green, other magenta) of every Nth set; 0 = none
+  tiff_compression: none    # format tiff: none | deflate | zstd (lossless, with the predictor; default none)
+  tiff_level: 1             # deflate 1..9, zstd 1..19 (default 1: fastest)
+  # Writing stops (state storage_full, sets counted as not stored) while less
+  # than this is free, so the rest of the system keeps working; it resumes by
+  # itself when space is back. 0 = write until the filesystem is full.
+  min_free_mb: 300          # default 300
+  free_check_ms: 1000       # statvfs at most this often; in between the writer counts what it wrote
+  # Durability (what a power cut can lose; see README "Durability"):
+  #   none         no flush while recording
+  #   index        one syncfs() of files, directories and index every fsync_interval_ms,
+  #                when storage fills and at shutdown: at most that long is lost (default)
+  #   every_frame  fdatasync of every file before its rename and of the index row
+  fsync: index
+  fsync_interval_ms: 1000   # default 1000
+
+# Health and control socket (Unix domain, mode 0660). --socket overrides.
+health:
+  socket: /run/alignd/alignd.sock   # default /run/alignd/alignd.sock
+  max_clients: 32           # clients served at once; more get an error and are closed, 1..1024 (default 32)
+  # READY=1 goes to systemd at the first aligned frame set, or after this many
+  # seconds without one (then in state degraded, so a late camera does not
+  # fail the start; the watchdog takes over from there). Default 30.
+  ready_timeout_s: 30
+  # No frame set written for longer than this is a stall: state degraded and
+  # no WATCHDOG=1, so systemd restarts the service. 0 = half of WatchdogSec.
+  stall_limit_s: 0
+
+log:
+  level: info               # trace | debug | info | warn | error (default info)

@@ -1,0 +1,6 @@
+calibration: cal.yml
+cameras:
+  - source: replay
+    replay: {path: a}
+  - source: replay
+    replay: {path: b}

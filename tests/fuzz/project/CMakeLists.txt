@@ -1,0 +1,58 @@
+# The libFuzzer targets, a project of their own built with clang++ (the main
+# build may use g++, and libFuzzer needs clang): tools/fuzz configures it under
+# <build>/fuzz and runs each target on its corpus in tests/fuzz/corpus/<target>/.
+# The code under test is compiled here with coverage instrumentation and
+# ASan+UBSan; the libraries it uses (yaml-cpp, OpenCV, libtiff) are not.
+cmake_minimum_required(VERSION 3.25)
+project(alignd_fuzz CXX)
+if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  message(FATAL_ERROR "the fuzzers need clang++ (libFuzzer): -DCMAKE_CXX_COMPILER=clang++")
+endif()
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+get_filename_component(ALIGND_ROOT "${CMAKE_CURRENT_SOURCE_DIR}/../../.." ABSOLUTE)
+
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(TIFF REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+
+set(FUZZ_FLAGS -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+    -fno-omit-frame-pointer -g -O1)
+set(FUZZ_LINK -fsanitize=fuzzer,address,undefined)
+
+# daemon/core whole (what the parsers call there changes as the code grows).
+file(GLOB core_sources CONFIGURE_DEPENDS ${ALIGND_ROOT}/daemon/core/*.cpp)
+add_library(fuzz_core STATIC ${core_sources})
+target_include_directories(fuzz_core PUBLIC ${ALIGND_ROOT})
+target_compile_options(fuzz_core PRIVATE ${FUZZ_FLAGS})
+find_package(Threads REQUIRED)
+target_link_libraries(fuzz_core PUBLIC yaml-cpp opencv_core Threads::Threads)
+
+function(alignd_fuzzer name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_include_directories(${name} PRIVATE ${ALIGND_ROOT})
+  target_compile_options(${name} PRIVATE ${FUZZ_FLAGS} -Wall -Wextra)
+  target_link_options(${name} PRIVATE ${FUZZ_LINK})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} fuzz_core)
+endfunction()
+
+alignd_fuzzer(config_fuzzer
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../config_fuzzer.cpp
+          ${ALIGND_ROOT}/daemon/app/daemon_config.cpp
+          ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
+  LIBS yaml-cpp opencv_core opencv_imgproc opencv_imgcodecs TIFF::TIFF spdlog::spdlog)
+
+alignd_fuzzer(calibration_fuzzer
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../calibration_fuzzer.cpp
+          ${ALIGND_ROOT}/daemon/align/calibration.cpp
+  LIBS opencv_core opencv_imgproc opencv_calib3d)
+
+alignd_fuzzer(request_fuzzer
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../request_fuzzer.cpp
+          ${ALIGND_ROOT}/daemon/health/health_server.cpp
+  LIBS nlohmann_json::nlohmann_json spdlog::spdlog)
