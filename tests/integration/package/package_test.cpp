@@ -57,7 +57,7 @@ class Package : public ::testing::Test {
     ASSERT_FALSE(deb_.empty());
   }
   static std::string field(const std::string& name) {
-    const RunResult r = run({"dpkg-deb", "-f", deb_, name});
+    const RunResult r = run({"/usr/bin/dpkg-deb", "-f", deb_, name});
     EXPECT_EQ(r.code, 0) << r.err;
     return r.out;
   }
@@ -80,7 +80,7 @@ std::set<std::string> packageNames(const std::string& depends) {
 }
 
 TEST_F(Package, HoldsTheBinariesUnitEntriesAndConfig) {
-  const RunResult r = run({"dpkg-deb", "-c", deb_});
+  const RunResult r = run({"/usr/bin/dpkg-deb", "-c", deb_});
   ASSERT_EQ(r.code, 0) << r.err;
   for (const char* f : {"./usr/bin/alignd", "./usr/bin/alignctl", "./usr/bin/alignd-simulate",
                         "./usr/bin/alignd-eval", "./usr/bin/alignd-calibrate",
@@ -89,7 +89,7 @@ TEST_F(Package, HoldsTheBinariesUnitEntriesAndConfig) {
                         "./etc/alignd/alignd.yaml", "./usr/share/doc/alignd/copyright"}) {
     EXPECT_NE(r.out.find(std::string(f) + "\n"), std::string::npos) << f << " missing:\n" << r.out;
   }
-  const RunResult c = run({"dpkg-deb", "-I", deb_, "conffiles"});
+  const RunResult c = run({"/usr/bin/dpkg-deb", "-I", deb_, "conffiles"});
   ASSERT_EQ(c.code, 0) << c.err;
   EXPECT_EQ(c.out, "/etc/alignd/alignd.yaml\n");
   EXPECT_EQ(field("Package"), "alignd\n");
@@ -109,7 +109,7 @@ TEST_F(Package, DeclaresItsLibrariesAndTheCrossListMatches) {
 
 TEST_F(Package, InstalledIntoAThrowawayRootRunsAndItsUnitVerifies) {
   TempDir root("alignd-pkgroot");
-  const RunResult x = run({"dpkg-deb", "-x", deb_, root.path().string()});
+  const RunResult x = run({"/usr/bin/dpkg-deb", "-x", deb_, root.path().string()});
   ASSERT_EQ(x.code, 0) << x.err;
   const RunResult v = run({(root.path() / "usr/bin/alignd").string(), "--version"});
   ASSERT_EQ(v.code, 0) << v.err;
@@ -121,16 +121,16 @@ TEST_F(Package, InstalledIntoAThrowawayRootRunsAndItsUnitVerifies) {
     GTEST_SKIP() << "systemd-analyze missing (apt-get install systemd)";
   // The root has no systemd of its own: give it the machine's targets.
   const fs::path units = root.path() / "usr/lib/systemd/system";
-  const RunResult cp = run({"cp", "-an", "/usr/lib/systemd/system/.", units.string()});
+  const RunResult cp = run({"/bin/cp", "-an", "/usr/lib/systemd/system/.", units.string()});
   ASSERT_EQ(cp.code, 0) << cp.err;
   const RunResult ok =
-      run({"systemd-analyze", "verify", "--man=no", "--root=" + root.path().string(),
+      run({"/usr/bin/systemd-analyze", "verify", "--man=no", "--root=" + root.path().string(),
            "/usr/lib/systemd/system/alignd.service"});
   EXPECT_EQ(ok.code, 0) << ok.out << ok.err;
   // It checks the root's ExecStart: without the binary it fails.
   fs::remove(root.path() / "usr/bin/alignd");
   const RunResult bad =
-      run({"systemd-analyze", "verify", "--man=no", "--root=" + root.path().string(),
+      run({"/usr/bin/systemd-analyze", "verify", "--man=no", "--root=" + root.path().string(),
            "/usr/lib/systemd/system/alignd.service"});
   EXPECT_NE(bad.code, 0) << bad.out << bad.err;
 }
