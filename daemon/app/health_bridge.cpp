@@ -1,3 +1,4 @@
+#include "daemon/core/realtime.h"
 #include "daemon/app/health_bridge.h"
 
 #include <pthread.h>
@@ -76,6 +77,26 @@ bool sourceConnected(const SourceCounters& m) {
 // pipeline flows.
 std::uint64_t progressOf(const PipelineSnapshot& s) {
   return s.setsWritten + s.setsNotStored;
+}
+
+// The real-time settings asked for and what the kernel granted (null when
+// the config asks for none).
+nlohmann::json realtimeJson() {
+  const RealtimeReport r = realtimeReport();
+  if (!r.configured) return nullptr;
+  nlohmann::json threads = nlohmann::json::array();
+  for (const ThreadRtResult& t : r.threads) {
+    threads.push_back({{"role", t.role},
+                       {"cpus", formatCpuList(t.cpus)},
+                       {"priority", t.priority},
+                       {"affinity_applied", t.affinityApplied},
+                       {"priority_applied", t.priorityApplied},
+                       {"error", t.error}});
+  }
+  return {{"mlockall", {{"requested", r.lockMemoryRequested},
+                        {"applied", r.lockMemoryApplied},
+                        {"error", r.lockMemoryError}}},
+          {"threads", std::move(threads)}};
 }
 
 std::optional<std::uint64_t> freeBytesAt(const std::string& dir) {
@@ -382,7 +403,8 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
               {"disparity", std::move(disparity)},
               {"quality", std::move(quality)},
               {"storage", std::move(storage)},
-              {"trigger", std::move(trigger)}};
+              {"trigger", std::move(trigger)},
+              {"realtime", realtimeJson()}};
 }
 
 std::string PipelineHealth::summaryLine(std::int64_t nowNs) {

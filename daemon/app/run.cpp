@@ -213,10 +213,13 @@ int runAlignment(RunRequest request) {
     spdlog::error("{}", started.message());
     return kExitRuntime;
   }
-  // How this recording was made, next to it.
+  // How this recording was made, next to it (and next to every later session).
+  const ProvenanceInput prov{request.commandLine, request.configFile, request.calibration,
+                             request.calibrationExtrinsics};
+  pipeline.onSessionOpened([prov](const std::string& dir) {
+    if (Status s = writeProvenance(dir, prov); !s) spdlog::error("{}", s.message());
+  });
   {
-    ProvenanceInput prov{request.commandLine, request.configFile, request.calibration,
-                         request.calibrationExtrinsics};
     if (Status s = writeProvenance(pipeline.snapshot().sessionDir, prov); !s) {
       spdlog::error("{}", s.message());
       pipeline.stop();

@@ -498,9 +498,13 @@ void Pipeline::writerLoop() {
       auto next = SessionWriter::open(storageOptions_);
       if (next) {
         session_ = std::move(next).value();
-        std::lock_guard lock(sessionInfoMutex_);
-        sessionDir_ = session_->sessionDir().string();
-        spdlog::info("new session {}", sessionDir_);
+        const std::string dir = session_->sessionDir().string();
+        {
+          std::lock_guard lock(sessionInfoMutex_);
+          sessionDir_ = dir;
+        }
+        spdlog::info("new session {}", dir);
+        if (sessionOpened_) sessionOpened_(dir);  // outside the lock: file I/O
       } else {
         spdlog::error("cannot open a new session: {}", next.message());
       }

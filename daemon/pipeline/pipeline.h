@@ -3,6 +3,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -176,6 +177,12 @@ class Pipeline {
   void newSession();
 
   PipelineSnapshot snapshot() const;
+  // Called on the writer thread with the directory of every session opened
+  // after the first (`session new`), e.g. to record provenance there. Set
+  // before start().
+  void onSessionOpened(std::function<void(const std::string&)> callback) {
+    sessionOpened_ = std::move(callback);
+  }
   const RigAligner& aligner() const { return aligner_; }
 
  private:
@@ -247,6 +254,7 @@ class Pipeline {
   mutable std::mutex sessionInfoMutex_;  // guards sessionDir_/lastStorageError_ (control path)
   std::string sessionDir_;
   std::string lastStorageError_;
+  std::function<void(const std::string&)> sessionOpened_;
 
   // Stage lifecycle.
   std::atomic<bool> stopRequested_{false};

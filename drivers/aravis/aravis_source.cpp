@@ -1,4 +1,5 @@
 #include "drivers/aravis/aravis_source.h"
+#include "daemon/core/realtime.h"
 
 #include <algorithm>
 #include <cmath>
@@ -364,7 +365,10 @@ Status AravisSource::start(FrameSink& sink) {
   if (Status status = startStreaming(*session_); !status) return status;
   stopRequested_.store(false, std::memory_order_release);
   lastStatsSnapshot_ = std::chrono::steady_clock::now();
-  thread_ = std::thread([this, &sink] { run(&sink); });
+  thread_ = std::thread([this, &sink] {
+    applyRealtime(ThreadRole::kCapture);  // the config's realtime.capture, if any
+    run(&sink);
+  });
   char threadName[16];
   fixedName(threadName, options_.camera);
   pthread_setname_np(thread_.native_handle(), threadName);

@@ -1,4 +1,5 @@
 #include "drivers/replay/replay_source.h"
+#include "daemon/core/realtime.h"
 
 #include <fcntl.h>
 #include <time.h>
@@ -349,7 +350,10 @@ Status ReplaySource::start(FrameSink& sink) {
                          (state_ == State::kRunning ? "(already running)" : "first"));
   }
   stopRequested_.store(false, std::memory_order_relaxed);
-  thread_ = std::thread([this, s = &sink] { run(s); });
+  thread_ = std::thread([this, s = &sink] {
+    applyRealtime(ThreadRole::kCapture);  // the config's realtime.capture, if any
+    run(s);
+  });
   state_ = State::kRunning;
   return Status::ok();
 }

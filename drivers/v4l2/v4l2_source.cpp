@@ -1,4 +1,5 @@
 #include "drivers/v4l2/v4l2_source.h"
+#include "daemon/core/realtime.h"
 
 #include <fcntl.h>
 #include <linux/videodev2.h>
@@ -309,7 +310,10 @@ Status V4l2Source::start(FrameSink& sink) {
     return Status::error(name() + ": VIDIOC_STREAMON: " + errnoText(err));
   }
   running_ = true;
-  thread_ = std::thread([this, &sink] { run(&sink); });
+  thread_ = std::thread([this, &sink] {
+    applyRealtime(ThreadRole::kCapture);  // the config's realtime.capture, if any
+    run(&sink);
+  });
   return Status::ok();
 }
 

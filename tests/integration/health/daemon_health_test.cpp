@@ -229,6 +229,9 @@ TEST_F(DaemonHealthTest, ControlCommandsTakeEffect) {
       [&](const json& j) { return test::readIndex(second).size() >= 2 && written(j) > 0; }));
   EXPECT_EQ(d->terminate(), 0) << d->stderrText();
   EXPECT_EQ(test::countFiles(second / "cam0"), test::readIndex(second).size());
+  // The new session says how it was made, like the first.
+  EXPECT_TRUE(std::filesystem::exists(second / "provenance.json"));
+  EXPECT_TRUE(std::filesystem::exists(session / "provenance.json"));
 }
 
 TEST_F(DaemonHealthTest, AbuseCostsOnlyTheAbusersTheirConnections) {
