@@ -53,7 +53,7 @@ class FrameSource {
   virtual Status start(FrameSink& sink) = 0;
   virtual void stop() = 0;
 
-  virtual std::string name() const = 0;  // e.g. "replay:/data/cam0.mkv"
+  virtual std::string name() const = 0;    // e.g. "replay:/data/cam0.mkv"
   virtual cv::Size frameSize() const = 0;  // valid after open()
   virtual int frameType() const = 0;       // CV_8UC1 or CV_16UC1, after open()
   // Nominal frame period in ns, 0 when unknown (used for the pairing tolerance).

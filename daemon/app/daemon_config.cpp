@@ -158,14 +158,16 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
   c.storage.pngLevel = static_cast<int>(s.integer("png_level", 1, 0, 9));
   c.storage.previewEvery = static_cast<int>(s.integer("preview_every", 0, 0, 1000000));
   const std::string codec = s.choice("tiff_compression", "none", {"none", "deflate", "zstd"});
-  c.storage.tiffCodec = parseTiffCodec(codec).isOk() ? parseTiffCodec(codec).value() : TiffCodec::kNone;
+  c.storage.tiffCodec =
+      parseTiffCodec(codec).isOk() ? parseTiffCodec(codec).value() : TiffCodec::kNone;
   c.storage.tiffLevel = static_cast<int>(
       s.integer("tiff_level", 1, 1, c.storage.tiffCodec == TiffCodec::kZstd ? 19 : 9));
-  c.storage.minFreeBytes =
-      static_cast<std::uint64_t>(s.integer("min_free_mb", 300, 0, 1 << 24)) << 20;
+  c.storage.minFreeBytes = static_cast<std::uint64_t>(s.integer("min_free_mb", 300, 0, 1 << 24))
+                           << 20;
   c.storage.freeCheckIntervalMs = s.integer("free_check_ms", 1000, 0, 3600 * 1000);
   const std::string fsync = s.choice("fsync", "index", {"none", "index", "every_frame"});
-  c.storage.fsync = parseFsyncPolicy(fsync).isOk() ? parseFsyncPolicy(fsync).value() : FsyncPolicy::kIndex;
+  c.storage.fsync =
+      parseFsyncPolicy(fsync).isOk() ? parseFsyncPolicy(fsync).value() : FsyncPolicy::kIndex;
   c.storage.fsyncIntervalMs = s.integer("fsync_interval_ms", 1000, 0, 3600 * 1000);
   s.finish();
 

@@ -1,5 +1,5 @@
-#include "daemon/core/realtime.h"
 #include "daemon/app/health_bridge.h"
+#include "daemon/core/realtime.h"
 
 #include <pthread.h>
 #include <sys/statvfs.h>
@@ -93,9 +93,10 @@ nlohmann::json realtimeJson() {
                        {"priority_applied", t.priorityApplied},
                        {"error", t.error}});
   }
-  return {{"mlockall", {{"requested", r.lockMemoryRequested},
-                        {"applied", r.lockMemoryApplied},
-                        {"error", r.lockMemoryError}}},
+  return {{"mlockall",
+           {{"requested", r.lockMemoryRequested},
+            {"applied", r.lockMemoryApplied},
+            {"error", r.lockMemoryError}}},
           {"threads", std::move(threads)}};
 }
 
@@ -347,8 +348,8 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
                  {"filter_ready", s.tracker.filterReady},
                  {"filtered_px",
                   s.tracker.filterReady ? json(s.tracker.filteredPx) : json(nullptr)},
-                 {"last_measured_px", s.tracker.valid > 0 ? json(s.tracker.lastMeasuredPx)
-                                                          : json(nullptr)},
+                 {"last_measured_px",
+                  s.tracker.valid > 0 ? json(s.tracker.lastMeasuredPx) : json(nullptr)},
                  {"ground_tiles", s.tracker.lastGroundTiles},
                  {"requested_px", s.tracker.requestedPx},
                  {"cost_ms", percentiles(s.tracker.cost)}}

@@ -104,8 +104,8 @@ class PipelineHealth final : public HealthProvider {
  private:
   struct Sample {
     std::int64_t tNs = 0;
-    std::vector<std::uint64_t> delivered;  // per camera
-    std::vector<std::uint64_t> dropped;    // per camera, every cause
+    std::vector<std::uint64_t> delivered;   // per camera
+    std::vector<std::uint64_t> dropped;     // per camera, every cause
     std::vector<std::uint64_t> incomplete;  // per camera: dropped by the source as incomplete
     std::uint64_t writeErrors = 0;
     std::uint64_t setsNoBuffer = 0;

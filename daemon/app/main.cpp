@@ -77,7 +77,7 @@ int main(int argc, char** argv) {
   replay->add_option("--out", outDir, "output root; a session directory is created under it")
       ->required();
   replay->add_option("--disparity", disparityText,
-                         "fixed disparity in pixels, or 'auto': tracked from the images");
+                     "fixed disparity in pixels, or 'auto': tracked from the images");
   auto* optAltitude =
       replay
           ->add_option("--altitude", altitude,
@@ -85,11 +85,10 @@ int main(int argc, char** argv) {
                        "start value)")
           ->check(CLI::PositiveNumber);
   double startDisparity = 0.0;
-  auto* optStart =
-      replay
-          ->add_option("--start-disparity", startDisparity,
-                       "with --disparity auto: the start value in pixels (default 0)")
-          ->check(CLI::Range(-999.0, 999.0));
+  auto* optStart = replay
+                       ->add_option("--start-disparity", startDisparity,
+                                    "with --disparity auto: the start value in pixels (default 0)")
+                       ->check(CLI::Range(-999.0, 999.0));
   optStart->excludes(optAltitude);
   QualityOptions quality;
   TrackerOptions tracker;

@@ -129,9 +129,9 @@ class SessionWriter {
 
   // Writes one aligned set (images from set.frames[0..cameras)) with its quality
   // score, if one was computed (lowQuality: flagged in the index). On error
-  // nothing of the set stays under a final name, no row is written, the set is counted as not stored, and the returned
-  // error names the path and the errno. In kFull the call touches nothing on
-  // disk (except a due free-space check) and returns an error.
+  // nothing of the set stays under a final name, no row is written, the set is counted as not
+  // stored, and the returned error names the path and the errno. In kFull the call touches nothing
+  // on disk (except a due free-space check) and returns an error.
   Status write(const FrameSet& set, std::optional<double> ssim = std::nullopt,
                bool lowQuality = false);
   // Makes the session durable (syncfs) and closes the index. Also done by the

@@ -39,7 +39,9 @@ TriggerEvent TriggerLog::at(std::int64_t id) const {
   return {id, t};
 }
 
-TriggerEvent TriggerLog::latest() const { return at(count() - 1); }
+TriggerEvent TriggerLog::latest() const {
+  return at(count() - 1);
+}
 
 TriggerEvent TriggerLog::closest(std::int64_t monotonicNs, std::int64_t toleranceNs) const {
   const std::int64_t end = count();

@@ -9,8 +9,8 @@ namespace alignd {
 
 // One trigger pulse: its number and when its active edge happened.
 struct TriggerEvent {
-  std::int64_t id = -1;           // 0, 1, 2, ... in the order the edges happened
-  std::int64_t monotonicNs = 0;   // CLOCK_MONOTONIC of the edge
+  std::int64_t id = -1;          // 0, 1, 2, ... in the order the edges happened
+  std::int64_t monotonicNs = 0;  // CLOCK_MONOTONIC of the edge
 };
 
 // The recent trigger edges of one trigger line, so that camera sources can

@@ -21,18 +21,19 @@ std::string resolve(const std::string& path, const std::string& base) {
 }  // namespace
 
 void registerReplaySource(SourceRegistry& registry) {
-  registry.add("replay", [](YamlSection& s, const SourceContext& ctx) -> std::unique_ptr<FrameSource> {
-    ReplayOptions o;
-    o.camera = ctx.camera;
-    o.path = resolve(s.requiredString("path"), ctx.configDir);
-    o.timestampsPath = resolve(s.string("timestamps", ""), ctx.configDir);
-    o.rateFps = s.number("rate", ctx.rateFps, 0.0, 10000.0);
-    o.fast = s.boolean("fast", ctx.fast);
-    o.epochRealtimeNs = ctx.epochRealtimeNs;
-    s.finish();
-    if (!s.ok()) return nullptr;
-    return std::make_unique<ReplaySource>(o);
-  });
+  registry.add("replay",
+               [](YamlSection& s, const SourceContext& ctx) -> std::unique_ptr<FrameSource> {
+                 ReplayOptions o;
+                 o.camera = ctx.camera;
+                 o.path = resolve(s.requiredString("path"), ctx.configDir);
+                 o.timestampsPath = resolve(s.string("timestamps", ""), ctx.configDir);
+                 o.rateFps = s.number("rate", ctx.rateFps, 0.0, 10000.0);
+                 o.fast = s.boolean("fast", ctx.fast);
+                 o.epochRealtimeNs = ctx.epochRealtimeNs;
+                 s.finish();
+                 if (!s.ok()) return nullptr;
+                 return std::make_unique<ReplaySource>(o);
+               });
 }
 
 }  // namespace alignd

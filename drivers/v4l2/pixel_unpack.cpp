@@ -15,9 +15,12 @@ struct LayoutEntry {
 };
 
 constexpr LayoutEntry kLayouts[] = {
-    {PixelLayout::kGrey, "GREY", V4L2_PIX_FMT_GREY}, {PixelLayout::kY10, "Y10", V4L2_PIX_FMT_Y10},
-    {PixelLayout::kY12, "Y12", V4L2_PIX_FMT_Y12},    {PixelLayout::kY16, "Y16", V4L2_PIX_FMT_Y16},
-    {PixelLayout::kYuyv, "YUYV", V4L2_PIX_FMT_YUYV}, {PixelLayout::kUyvy, "UYVY", V4L2_PIX_FMT_UYVY},
+    {PixelLayout::kGrey, "GREY", V4L2_PIX_FMT_GREY},
+    {PixelLayout::kY10, "Y10", V4L2_PIX_FMT_Y10},
+    {PixelLayout::kY12, "Y12", V4L2_PIX_FMT_Y12},
+    {PixelLayout::kY16, "Y16", V4L2_PIX_FMT_Y16},
+    {PixelLayout::kYuyv, "YUYV", V4L2_PIX_FMT_YUYV},
+    {PixelLayout::kUyvy, "UYVY", V4L2_PIX_FMT_UYVY},
 };
 
 void copyMasked16(const std::uint8_t* src, std::uint16_t* dst, int width, std::uint16_t mask) {

@@ -358,7 +358,7 @@ TEST(AravisSource, SoftwareTriggerGivesBothCamerasTheSameTriggerIds) {
   std::set_difference(ids[1].begin(), ids[1].end(), ids[0].begin(), ids[0].end(),
                       std::back_inserter(only[1]));
   const std::uint64_t skipped[2] = {counter(*rig.sources[0], "trigger_skipped"),
-                                  counter(*rig.sources[1], "trigger_skipped")};
+                                    counter(*rig.sources[1], "trigger_skipped")};
   EXPECT_LE(only[1].size(), skipped[0]) << describe(*rig.sources[0]);
   EXPECT_LE(only[0].size(), skipped[1]) << describe(*rig.sources[1]);
   EXPECT_LE(only[0].size() + only[1].size(), ids[0].size() / 10)

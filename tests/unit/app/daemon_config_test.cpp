@@ -19,7 +19,9 @@ disparity: {mode: altitude, altitude_m: 80}
 storage: {root: out, format: tiff}
 )";
 
-Result<DaemonConfig> parse(const std::string& text) { return parseDaemonConfig(text, "test.yaml", "/base"); }
+Result<DaemonConfig> parse(const std::string& text) {
+  return parseDaemonConfig(text, "test.yaml", "/base");
+}
 
 // Replaces the first occurrence of `from` in the good config.
 std::string with(const std::string& from, const std::string& to) {
@@ -74,18 +76,24 @@ INSTANTIATE_TEST_SUITE_P(
         BadCase{"format: tiff", "format: jpg", "storage.format", "expected one of pgm, tiff, png"},
         BadCase{"altitude_m: 80", "altitude_m: high", "disparity.altitude_m", "expected a number"},
         BadCase{"altitude_m: 80", "altitude_m: -5", "disparity.altitude_m", "must be within"},
-        BadCase{"mode: altitude, altitude_m: 80", "mode: altitude", "disparity.altitude_m", "missing"},
-        BadCase{"mode: altitude", "mode: guess", "disparity.mode", "expected one of fixed, altitude"},
+        BadCase{"mode: altitude, altitude_m: 80", "mode: altitude", "disparity.altitude_m",
+                "missing"},
+        BadCase{"mode: altitude", "mode: guess", "disparity.mode",
+                "expected one of fixed, altitude"},
         BadCase{"storage: {", "storage: {colour: red, ", "storage.colour", "unknown key"},
         BadCase{"disparity:", "disparty:", "disparty", "unknown key"},
-        BadCase{"- source: replay\n    replay: {path: cam1}", "- source: webcam\n    replay: {path: cam1}",
-                "cameras[1].source", "expected one of replay, aravis, v4l2"},
+        BadCase{"- source: replay\n    replay: {path: cam1}",
+                "- source: webcam\n    replay: {path: cam1}", "cameras[1].source",
+                "expected one of replay, aravis, v4l2"},
         BadCase{"  - source: replay\n    replay: {path: cam1}\n", "", "cameras", "at least 2"},
-        BadCase{"storage: {root: out, format: tiff}", "storage: [1, 2]", "storage", "expected a mapping"},
+        BadCase{"storage: {root: out, format: tiff}", "storage: [1, 2]", "storage",
+                "expected a mapping"},
         BadCase{"storage: {root: out, format: tiff}",
-                "storage: {root: out}\npipeline: {queue_depth: 0}", "pipeline.queue_depth", "must be within"},
+                "storage: {root: out}\npipeline: {queue_depth: 0}", "pipeline.queue_depth",
+                "must be within"},
         BadCase{"storage: {root: out, format: tiff}",
-                "storage: {root: out}\npipeline: {overflow: sometimes}", "pipeline.overflow", "expected one of"},
+                "storage: {root: out}\npipeline: {overflow: sometimes}", "pipeline.overflow",
+                "expected one of"},
         BadCase{"storage: {root: out, format: tiff}", "storage: {root: out, png_level: 12}",
                 "storage.png_level", "must be within"}));
 

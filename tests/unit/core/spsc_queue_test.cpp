@@ -108,7 +108,8 @@ TEST(SpscQueue, BlockingStressLosesNothing) {
       }
     }
   });
-  for (std::uint64_t i = 0; i < kN; ++i) ASSERT_EQ(q.push(i), SpscQueue<std::uint64_t>::PushResult::kPushed);
+  for (std::uint64_t i = 0; i < kN; ++i)
+    ASSERT_EQ(q.push(i), SpscQueue<std::uint64_t>::PushResult::kPushed);
   consumer.join();
   EXPECT_EQ(count, kN);
   EXPECT_EQ(sum, kN * (kN - 1) / 2);

@@ -20,7 +20,7 @@ TEST(WatchdogPolicy, PingsWhilePairsFlowAndWithholdsWhenTheyStop) {
   EXPECT_TRUE(policy.shouldPing(2 * kSec));
   policy.onPairWritten(5 * kSec);
   EXPECT_TRUE(policy.shouldPing(14 * kSec));
-  EXPECT_TRUE(policy.shouldPing(15 * kSec));    // exactly the limit still counts
+  EXPECT_TRUE(policy.shouldPing(15 * kSec));  // exactly the limit still counts
   EXPECT_FALSE(policy.shouldPing(15 * kSec + 1));
   EXPECT_FALSE(policy.shouldPing(60 * kSec));
   EXPECT_EQ(policy.stalledNs(60 * kSec), 55 * kSec);
