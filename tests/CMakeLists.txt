@@ -8,6 +8,10 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # alignd_add_gtest(<name> SOURCES ... LIBS ... LABELS ...)
+# `alignd_threads_tests` builds just the tests labelled `threads` (and what
+# they run): the ThreadSanitizer stage of tools/test builds only that.
+add_custom_target(alignd_threads_tests)
+
 function(alignd_add_gtest name)
   cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
@@ -29,6 +33,9 @@ function(alignd_add_gtest name)
        "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"${ARG_LABELS}\")\n"
        "endforeach()\n")
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${label_script}")
+  if("threads" IN_LIST ARG_LABELS)
+    add_dependencies(alignd_threads_tests ${name})
+  endif()
 endfunction()
 
 add_subdirectory(support)
