@@ -30,7 +30,11 @@ if(ALIGND_SANITIZE STREQUAL "address")
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 elseif(ALIGND_SANITIZE STREQUAL "thread")
-  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  # GCC 12 warns (-Wtsan) wherever a header uses std::atomic_thread_fence,
+  # which ThreadSanitizer does not model: readerwriterqueue's SPSC queue does.
+  # The queue's fences pair with its own atomics; TSan then sees those
+  # atomics' acquire/release, and our code uses no fence of its own.
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -Wno-tsan)
   add_link_options(-fsanitize=thread)
 elseif(NOT ALIGND_SANITIZE STREQUAL "")
   message(FATAL_ERROR "ALIGND_SANITIZE must be empty, 'address' or 'thread', not '${ALIGND_SANITIZE}'")

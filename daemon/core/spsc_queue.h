@@ -7,6 +7,20 @@
 #include <thread>
 #include <utility>
 
+// readerwriterqueue annotates its fences for ThreadSanitizer only where the
+// compiler has __has_feature (clang; GCC from 14). For GCC 12's TSan the same
+// annotations are given here, so that TSan sees the queue's happens-before.
+#if defined(__SANITIZE_THREAD__) && !defined(__has_feature) && !defined(AE_TSAN_ANNOTATE_RELEASE)
+namespace moodycamel {
+inline int ae_tsan_global;
+}
+extern "C" void AnnotateHappensBefore(const char*, int, void*);
+extern "C" void AnnotateHappensAfter(const char*, int, void*);
+#define AE_TSAN_ANNOTATE_RELEASE() \
+  AnnotateHappensBefore(__FILE__, __LINE__, static_cast<void*>(&::moodycamel::ae_tsan_global))
+#define AE_TSAN_ANNOTATE_ACQUIRE() \
+  AnnotateHappensAfter(__FILE__, __LINE__, static_cast<void*>(&::moodycamel::ae_tsan_global))
+#endif
 #include <readerwriterqueue/readerwriterqueue.h>
 
 #include "daemon/core/wakeup.h"
