@@ -8,6 +8,7 @@
 // Exit codes: 0 done, 1 runtime failure, 2 bad usage/config/calibration/input.
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <opencv2/core/utility.hpp>
 
 #include <CLI/CLI.hpp>
 #include <cstdio>
@@ -45,6 +46,12 @@ bool setLogLevel(const std::string& level) {
 }  // namespace
 
 int main(int argc, char** argv) {
+#if defined(__SANITIZE_THREAD__)
+  // ThreadSanitizer build: OpenCV's worker pool (Debian's TBB) is not built
+  // with TSan, so its hand-overs would be reported as races; run OpenCV's
+  // loops on the calling thread and let TSan check alignd's own threads.
+  cv::setNumThreads(1);
+#endif
   using namespace alignd;
   // Log lines go to journald under systemd, else to stderr; stdout carries
   // the run summary only.

@@ -3,6 +3,7 @@
 // over the valid overlap before and after alignment.
 
 #include <cstdio>
+#include <opencv2/core/utility.hpp>
 #include <string>
 
 #include <CLI/CLI.hpp>
@@ -10,6 +11,12 @@
 #include "tools/eval/session_eval.h"
 
 int main(int argc, char** argv) {
+#if defined(__SANITIZE_THREAD__)
+  // ThreadSanitizer build: OpenCV's worker pool (Debian's TBB) is not built
+  // with TSan, so its hand-overs would be reported as races; run OpenCV's
+  // loops on the calling thread and let TSan check alignd's own threads.
+  cv::setNumThreads(1);
+#endif
   CLI::App app{"Measures an alignd session against the ground truth of a synthetic flight"};
   alignd::eval::EvalOptions options;
   std::string session, truth, calibration;

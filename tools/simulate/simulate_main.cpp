@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <opencv2/core/utility.hpp>
 #include <random>
 #include <string>
 #include <vector>
@@ -108,6 +109,12 @@ bool randomBoardPose(std::mt19937_64& rng, const RigCalibration& rig, const Ches
 }  // namespace
 
 int main(int argc, char** argv) {
+#if defined(__SANITIZE_THREAD__)
+  // ThreadSanitizer build: OpenCV's worker pool (Debian's TBB) is not built
+  // with TSan, so its hand-overs would be reported as races; run OpenCV's
+  // loops on the calling thread and let TSan check alignd's own threads.
+  cv::setNumThreads(1);
+#endif
   CLI::App app{"Renders a synthetic flight of the reference rig with ground truth"};
   std::string outDir;
   FlightOptions flight;

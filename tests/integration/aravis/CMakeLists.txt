@@ -6,7 +6,9 @@ if(TARGET alignd_driver_aravis)
   alignd_add_gtest(test_aravis_source
     SOURCES aravis_source_test.cpp
     LIBS alignd::drivers alignd::driver_aravis alignd::pairing
-    LABELS "integration;threads"
+    # Not in the TSan stage: libaravis and GLib are not built with TSan, and
+    # under it the fake cameras' streams slow to a few frames a minute.
+    LABELS "integration"
     TIMEOUT 300)
 
   # The real alignd binary on the two fake cameras.

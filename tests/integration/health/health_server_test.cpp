@@ -482,12 +482,19 @@ TEST_F(HealthServerTest, AllAbuseAtOnceWhileAWellBehavedClientIsServed) {
   stop = true;
   for (auto& t : abusers) t.join();
   EXPECT_EQ(good.failures(), 0);
-  // Still fully working afterwards.
-  LineClient c = connected();
-  ASSERT_TRUE(c.request("status"));
-  auto r = c.readJson();
-  ASSERT_TRUE(r.has_value());
-  EXPECT_EQ((*r)["state"], "running");
+  // Still fully working afterwards, once the abusers' closed connections have
+  // been reaped (a new client may be told "too many clients" until then).
+  std::optional<nlohmann::json> r;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(test::kWaitMs);
+  do {
+    LineClient c = connected();
+    ASSERT_TRUE(c.request("status"));
+    r = c.readJson();
+    ASSERT_TRUE(r.has_value());
+    if (r->contains("state")) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  } while (std::chrono::steady_clock::now() < deadline);
+  EXPECT_EQ((*r)["state"], "running") << r->dump();
 }
 
 }  // namespace

@@ -5,4 +5,4 @@ find_package(hwy REQUIRED)
 alignd_add_gtest(test_remap
   SOURCES remap_test.cpp
   LIBS alignd::remap alignd::align alignd::sim opencv_calib3d hwy::hwy
-  LABELS "unit;threads")
+  LABELS "unit")  # its threads are OpenCV's (TBB, not TSan-instrumented)
