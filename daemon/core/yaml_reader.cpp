@@ -169,7 +169,13 @@ std::vector<YamlSection> YamlSection::list(const std::string& key) {
 void YamlSection::finish() {
   if (!node_.IsMap()) return;
   for (const auto& kv : node_) {
-    const std::string k = kv.first.as<std::string>();
+    // A key that is itself a list or mapping (`? [a, b]: 1`) is no field name.
+    if (!kv.first.IsScalar()) {
+      errors_->push_back("section '" + (path_.empty() ? std::string("(top)") : path_) +
+                         "': a key that is a list or mapping is not a field name");
+      continue;
+    }
+    const std::string k = kv.first.Scalar();
     if (known_.count(k) == 0) error(k, "unknown key");
   }
 }

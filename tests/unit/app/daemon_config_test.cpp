@@ -46,6 +46,14 @@ TEST(DaemonConfig, GoodConfigParsesWithDefaults) {
   EXPECT_EQ(c->socketPath, "/run/alignd/alignd.sock");
 }
 
+// Found by the config fuzzer: a key that is a list used to escape as an
+// exception (std::terminate in alignd).
+TEST(DaemonConfig, AKeyThatIsAListIsAnErrorNotACrash) {
+  auto c = parse(std::string(kGood) + "storage2:\n  ? [a, b]\n  : 1\n? {x: 1}\n: 2\n");
+  ASSERT_FALSE(c);
+  EXPECT_NE(c.message().find("a key that is a list or mapping"), std::string::npos) << c.message();
+}
+
 TEST(DaemonConfig, TheShippedExampleParses) {
   std::ifstream in(std::string(ALIGND_SOURCE_DIR) + "/config/alignd.yaml");
   ASSERT_TRUE(in);
