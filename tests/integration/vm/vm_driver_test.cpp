@@ -465,7 +465,10 @@ TEST_F(GpioSimTest, UnknownLineNameIsAClearError) {
 
 // The two parts together: a master trigger's pulses label the frames of a V4L2
 // source. vivid is not triggered by the line, so the labels are simply the
-// nearest pulses, which is what is checked.
+// nearest pulses, which is what is checked. A frame is labelled when it is
+// dequeued, before the next pulse exists, so the tolerance is two trigger
+// periods: the previous pulse is always within it, even with the pulse jitter
+// of an emulated VM.
 TEST_F(GpioSimTest, V4l2FramesAreLabelledWithTheNearestPulse) {
   const auto nodes = videoNodes();
   if (nodes.empty()) GTEST_SKIP() << "no vivid node";
@@ -478,7 +481,8 @@ TEST_F(GpioSimTest, V4l2FramesAreLabelledWithTheNearestPulse) {
   ASSERT_TRUE(trigger.open());
   V4l2Options vo = hdmiOptions(nodes[0], PixelLayout::kGrey);
   vo.triggers = &trigger.log();
-  vo.triggerToleranceNs = 30'000'000;  // > half the trigger period: every frame gets one
+  constexpr std::int64_t kTolerance = 100'000'000;  // two periods at 20 Hz
+  vo.triggerToleranceNs = kTolerance;
   V4l2Source source(vo);
   ASSERT_TRUE(source.open());
   RecordingSink sink(source.frameSize(), source.frameType());
@@ -496,14 +500,17 @@ TEST_F(GpioSimTest, V4l2FramesAreLabelledWithTheNearestPulse) {
     ++labelled;
     const TriggerEvent got = trigger.log().at(f.triggerId);
     ASSERT_EQ(got.id, f.triggerId);
-    EXPECT_LE(std::abs(got.monotonicNs - f.deviceTimestampNs), 30'000'000);
+    EXPECT_LE(std::abs(got.monotonicNs - f.deviceTimestampNs), kTolerance);
     // The nearest pulse now, unless that one came after the frame was handled.
-    const TriggerEvent nearest = trigger.log().closest(f.deviceTimestampNs, 30'000'000);
+    const TriggerEvent nearest = trigger.log().closest(f.deviceTimestampNs, kTolerance);
     if (nearest.id != f.triggerId) {
       EXPECT_GT(nearest.monotonicNs, f.hostMonotonicNs);
     }
   }
-  EXPECT_GT(labelled, static_cast<int>(infos.size()) / 2);
+  // Only frames dequeued in a gap of more than two periods in the pulse train
+  // (a descheduled trigger thread) may go unlabelled.
+  EXPECT_GE(labelled * 10, static_cast<int>(infos.size()) * 9)
+      << labelled << " of " << infos.size() << " frames labelled";
 }
 
 // ---- devices that go away under a running source ----
