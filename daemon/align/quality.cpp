@@ -73,6 +73,121 @@ double ssimCore(const cv::Mat& a, const cv::Mat& b, double offset, double c1, do
   return sum / (static_cast<double>(rows) * cols);
 }
 
+// The SIMD width comes from the compiler's vectoriser; on x86-64 the row
+// loops are also built for AVX2+FMA and picked at run time (ifunc).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && \
+    !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+#define ALIGND_SSIM_CLONES __attribute__((target_clones("avx2,fma", "default")))
+#else
+#define ALIGND_SSIM_CLONES
+#endif
+
+// Vertical pass of the window for one output row: the weighted sums over 11
+// rows of a, b, a², b² and ab, kept in registers per column (the loop over
+// the taps is unrolled, the one over the columns vectorised) and written once.
+ALIGND_SSIM_CLONES
+void windowRows(const float* const* ra, const float* const* rb, const float* g, int w,
+                float* __restrict ma, float* __restrict mb, float* __restrict saa,
+                float* __restrict sbb, float* __restrict sab) {
+  const float* a[kWindow];
+  const float* b[kWindow];
+  float wt[kWindow];
+  for (int t = 0; t < kWindow; ++t) {
+    a[t] = ra[t];
+    b[t] = rb[t];
+    wt[t] = g[t];
+  }
+  for (int x = 0; x < w; ++x) {
+    float s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f, s4 = 0.0f;
+#pragma GCC unroll 11
+    for (int t = 0; t < kWindow; ++t) {
+      const float va = a[t][x];
+      const float vb = b[t][x];
+      const float wa = wt[t] * va;
+      const float wb = wt[t] * vb;
+      s0 += wa;
+      s1 += wb;
+      s2 += wa * va;
+      s3 += wb * vb;
+      s4 += wa * vb;
+    }
+    ma[x] = s0;
+    mb[x] = s1;
+    saa[x] = s2;
+    sbb[x] = s3;
+    sab[x] = s4;
+  }
+}
+
+// Horizontal pass and the SSIM formula for the n = w - 10 windows of one row;
+// returns their sum. in: the 5 vertical sums; out: n floats of scratch.
+ALIGND_SSIM_CLONES
+double windowColumnsSsim(const float* const* in, const float* g, int n, float* __restrict out,
+                         float off, float c1, float c2) {
+  const float* __restrict pa = in[0];
+  const float* __restrict pb = in[1];
+  const float* __restrict paa = in[2];
+  const float* __restrict pbb = in[3];
+  const float* __restrict pab = in[4];
+  float wt[kWindow];
+  for (int t = 0; t < kWindow; ++t) wt[t] = g[t];
+  for (int x = 0; x < n; ++x) {
+    float ma = 0.0f, mb = 0.0f, saa = 0.0f, sbb = 0.0f, sab = 0.0f;
+#pragma GCC unroll 11
+    for (int t = 0; t < kWindow; ++t) {
+      ma += wt[t] * pa[x + t];
+      mb += wt[t] * pb[x + t];
+      saa += wt[t] * paa[x + t];
+      sbb += wt[t] * pbb[x + t];
+      sab += wt[t] * pab[x + t];
+    }
+    const float va = saa - ma * ma;
+    const float vb = sbb - mb * mb;
+    const float cov = sab - ma * mb;
+    const float la = ma + off;
+    const float lb = mb + off;
+    out[x] =
+        ((2.0f * la * lb + c1) * (2.0f * cov + c2)) / ((la * la + lb * lb + c1) * (va + vb + c2));
+  }
+  // Eight partial sums (a float reduction is not reordered by the compiler
+  // on its own), added in double.
+  float part[8] = {};
+  int x = 0;
+  for (; x + 8 <= n; x += 8) {
+    for (int l = 0; l < 8; ++l) part[l] += out[x + l];
+  }
+  double sum = 0.0;
+  for (int l = 0; l < 8; ++l) sum += static_cast<double>(part[l]);
+  for (; x < n; ++x) sum += static_cast<double>(out[x]);
+  return sum;
+}
+
+// dst (CV_32F, src.size()/k) = mean of each k x k block of src (8 or 16 bit)
+// minus `offset`; k is 2 or 4 (validateQualityOptions).
+template <typename T>
+void shrink(const cv::Mat& src, int k, float offset, cv::Mat& dst) {
+  const float scale = 1.0f / static_cast<float>(k * k);
+  for (int y = 0; y < dst.rows; ++y) {
+    float* d = dst.ptr<float>(y);
+    for (int x = 0; x < dst.cols; ++x) d[x] = 0.0f;
+    for (int dy = 0; dy < k; ++dy) {
+      const T* s = src.ptr<T>(y * k + dy);
+      if (k == 2) {
+        for (int x = 0; x < dst.cols; ++x) {
+          d[x] += static_cast<float>(s[2 * x]) + static_cast<float>(s[2 * x + 1]);
+        }
+      } else {  // k == 4
+        for (int x = 0; x < dst.cols; ++x) {
+          const T* q = s + 4 * x;
+          d[x] += (static_cast<float>(q[0]) + static_cast<float>(q[1])) +
+                  (static_cast<float>(q[2]) + static_cast<float>(q[3]));
+        }
+      }
+    }
+    for (int x = 0; x < dst.cols; ++x) d[x] = d[x] * scale - offset;
+  }
+}
+
 }  // namespace
 
 Status validateQualityOptions(const QualityOptions& o) {
@@ -128,11 +243,12 @@ SsimMeter::SsimMeter(const QualityOptions& options, cv::Size imageSize, int imag
   c1_ = (0.01 * l) * (0.01 * l);
   c2_ = (0.03 * l) * (0.03 * l);
   const cv::Size small(imageSize.width / options.downscale, imageSize.height / options.downscale);
-  smallA_.create(small, imageType);
-  smallB_.create(small, imageType);
-  for (cv::Mat* m : {&a_, &b_, &aa_, &bb_, &ab_, &muA_, &muB_, &sAA_, &sBB_, &sAB_}) {
-    m->create(small, CV_32F);
-  }
+  a_.create(small, CV_32F);
+  b_.create(small, CV_32F);
+  rows_.assign(5 * static_cast<std::size_t>(small.width), 0.0f);
+  sums_.assign(5 * static_cast<std::size_t>(small.width), 0.0f);
+  const cv::Mat g = cv::getGaussianKernel(kWindow, kSigma, CV_32F);
+  for (int t = 0; t < kWindow; ++t) g_[static_cast<std::size_t>(t)] = g.at<float>(t);
 }
 
 double SsimMeter::measure(const cv::Mat& a, const cv::Mat& b, cv::Rect overlap) {
@@ -146,21 +262,47 @@ double SsimMeter::measure(const cv::Mat& a, const cv::Mat& b, cv::Rect overlap) 
   overlap.height -= overlap.height % k;
   const cv::Size small(overlap.width / k, overlap.height / k);
   if (small.width <= 2 * kBorder || small.height <= 2 * kBorder) return kNaN;
+  // The offset (about the images' mean; the shrunk copy has the same mean)
+  // keeps E[x²] - E[x]² from cancelling in float; the luminance term adds it
+  // back.
+  const double offset = 0.5 * (cv::mean(a(overlap))[0] + cv::mean(b(overlap))[0]);
+  const auto off = static_cast<float>(offset);
   const cv::Rect r(cv::Point(0, 0), small);
   cv::Mat fa = a_(r);
   cv::Mat fb = b_(r);
-  cv::Mat sa = k == 1 ? a(overlap) : smallA_(r);
-  cv::Mat sb = k == 1 ? b(overlap) : smallB_(r);
-  if (k != 1) {
-    cv::resize(a(overlap), sa, small, 0, 0, cv::INTER_AREA);
-    cv::resize(b(overlap), sb, small, 0, 0, cv::INTER_AREA);
+  if (k == 1) {
+    a(overlap).convertTo(fa, CV_32F, 1.0, -offset);
+    b(overlap).convertTo(fb, CV_32F, 1.0, -offset);
+  } else if (imageType_ == CV_8UC1) {
+    shrink<std::uint8_t>(a(overlap), k, off, fa);
+    shrink<std::uint8_t>(b(overlap), k, off, fb);
+  } else {
+    shrink<std::uint16_t>(a(overlap), k, off, fa);
+    shrink<std::uint16_t>(b(overlap), k, off, fb);
   }
-  const double offset = 0.5 * (cv::mean(sa)[0] + cv::mean(sb)[0]);
-  sa.convertTo(fa, CV_32F, 1.0, -offset);
-  sb.convertTo(fb, CV_32F, 1.0, -offset);
-  cv::Mat aa = aa_(r), bb = bb_(r), ab = ab_(r), muA = muA_(r), muB = muB_(r), sAA = sAA_(r),
-          sBB = sBB_(r), sAB = sAB_(r);
-  return ssimCore(fa, fb, offset, c1_, c2_, aa, bb, ab, muA, muB, sAA, sBB, sAB);
+  const int w = small.width;
+  const int n = w - 2 * kBorder;
+  const auto stride = static_cast<std::size_t>(imageSize_.width / k);
+  float* v[5];
+  float* h[5];
+  for (std::size_t q = 0; q < 5; ++q) {
+    v[q] = rows_.data() + q * stride;
+    h[q] = sums_.data() + q * stride;
+  }
+  const float* ra[kWindow];
+  const float* rb[kWindow];
+  double sum = 0.0;
+  for (int y = kBorder; y < small.height - kBorder; ++y) {
+    for (int t = 0; t < kWindow; ++t) {
+      ra[t] = fa.ptr<float>(y - kBorder + t);
+      rb[t] = fb.ptr<float>(y - kBorder + t);
+    }
+    windowRows(ra, rb, g_.data(), w, v[0], v[1], v[2], v[3], v[4]);
+    const float* vin[5] = {v[0], v[1], v[2], v[3], v[4]};
+    sum += windowColumnsSsim(vin, g_.data(), n, h[0], off, static_cast<float>(c1_),
+                             static_cast<float>(c2_));
+  }
+  return sum / (static_cast<double>(small.height - 2 * kBorder) * n);
 }
 
 QualitySummary::QualitySummary(int window, double flagBelow)

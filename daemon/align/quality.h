@@ -1,5 +1,6 @@
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -31,7 +32,11 @@ double ssim(const cv::Mat& a, const cv::Mat& b, double dataRange = 0.0);
 
 // SSIM over the valid overlap of two aligned images, optionally on a shrunk
 // copy (the scale is recorded with each score). Buffers are sized at
-// create() for the whole image; measuring writes only into them.
+// create() for the whole image; measuring writes only into them and
+// allocates nothing. The same definition as ssim() (11x11 Gaussian window,
+// sigma 1.5, windows wholly inside the overlap), computed by a separable
+// window on the fly instead of five cv::GaussianBlur calls; the shrunk copy is
+// the exact mean of each k x k block in float (INTER_AREA without rounding).
 //
 // Thread safety: none; one thread owns it.
 class SsimMeter {
@@ -54,8 +59,10 @@ class SsimMeter {
   int imageType_;
   double c1_ = 0.0;
   double c2_ = 0.0;
-  cv::Mat smallA_, smallB_;                                     // input type, shrunk
-  cv::Mat a_, b_, aa_, bb_, ab_, muA_, muB_, sAA_, sBB_, sAB_;  // CV_32F
+  cv::Mat a_, b_;              // CV_32F, shrunk, minus the offset (see measure())
+  std::vector<float> rows_;    // the separable window's vertical sums: 5 rows of width
+  std::vector<float> sums_;    // and its horizontal sums: 5 rows
+  std::array<float, 11> g_{};  // the Gaussian window, 11 taps, sigma 1.5
 };
 
 // The rolling summary of the last `window` scores, for health.

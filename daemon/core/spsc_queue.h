@@ -66,6 +66,8 @@ class SpscQueue {
   // Producer side.
   PushResult push(T item) {
     for (;;) {
+      // Read before the attempt, so that a pop after a failed attempt is not missed.
+      const std::uint32_t seen = space_.epoch();
       // Reserve a slot first: depth_ never falls below the number of queued
       // items, so the consumer's decrement cannot underflow it.
       const auto before = depth_.fetch_add(1, std::memory_order_relaxed);
@@ -87,7 +89,9 @@ class SpscQueue {
         return PushResult::kDropped;
       }
       if (closed_.load(std::memory_order_acquire)) return PushResult::kClosed;
-      std::this_thread::sleep_for(std::chrono::microseconds(200));
+      // kBlock: sleep until the consumer frees a slot (or close()); the timeout
+      // only bounds a wait whose wake-up was missed, it is not a poll.
+      space_.waitFor(seen, std::chrono::milliseconds(50));
     }
   }
 
@@ -95,13 +99,17 @@ class SpscQueue {
   bool tryPop(T& out) {
     if (!queue_.try_dequeue(out)) return false;
     depth_.fetch_sub(1, std::memory_order_relaxed);
+    if (policy_ == OverflowPolicy::kBlock) space_.notify();
     if (spaceWakeup_ != nullptr) spaceWakeup_->notify();
     return true;
   }
   const T* peek() const { return queue_.peek(); }
 
   // Ends a blocked push() (shutdown). Items already queued stay poppable.
-  void close() { closed_.store(true, std::memory_order_release); }
+  void close() {
+    closed_.store(true, std::memory_order_release);
+    space_.notify();
+  }
 
   std::size_t depth() const { return depth_.load(std::memory_order_relaxed); }
   std::size_t capacity() const { return capacity_; }
@@ -119,6 +127,7 @@ class SpscQueue {
   const OverflowPolicy policy_;
   Wakeup* wakeup_;
   Wakeup* spaceWakeup_ = nullptr;
+  Wakeup space_;  // a blocked producer (kBlock) sleeps on it; tryPop() and close() notify
   std::atomic<bool> closed_{false};
   std::atomic<std::size_t> depth_{0};
   std::atomic<std::size_t> highWater_{0};

@@ -1,5 +1,7 @@
 #include "daemon/pipeline/pipeline.h"
 
+#include <pthread.h>
+
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -211,6 +213,7 @@ Status Pipeline::start() {
   qualityThread_ = std::thread([this] { qualityLoop(); });
   alignThread_ = std::thread([this] { alignLoop(); });
   pairingThread_ = std::thread([this, pairing] {
+    pthread_setname_np(pthread_self(), "alignd-pairing");
     applyRealtime(ThreadRole::kPairing);
     FramePairer pairer(pairing);
     PairingStage out(*this);
@@ -303,6 +306,7 @@ RunOutcome Pipeline::wait() {
 }
 
 void Pipeline::alignLoop() {
+  pthread_setname_np(pthread_self(), "alignd-align");
   applyRealtime(ThreadRole::kAlign);
   std::array<Frame*, kMaxCameras> out{};
   for (;;) {
@@ -374,6 +378,7 @@ void Pipeline::alignLoop() {
 }
 
 void Pipeline::qualityLoop() {
+  pthread_setname_np(pthread_self(), "alignd-quality");
   for (;;) {
     const auto seen = qualityWake_.epoch();
     AlignedSet item;
@@ -481,6 +486,7 @@ void Pipeline::releaseAligned(const FrameSet& set) {
 }
 
 void Pipeline::writerLoop() {
+  pthread_setname_np(pthread_self(), "alignd-writer");
   applyRealtime(ThreadRole::kWriter);
   std::uint64_t errorsSinceLog = 0;
   std::int64_t lastErrorLogNs = 0;
@@ -558,6 +564,7 @@ Status Pipeline::prepareMaps(MapSet& maps) const {
 }
 
 void Pipeline::mapBuilderLoop() {
+  pthread_setname_np(pthread_self(), "alignd-maps");
   std::unique_lock lock(builderMutex_);
   for (;;) {
     builderCv_.wait_for(lock, 1s, [&] {

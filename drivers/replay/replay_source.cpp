@@ -2,6 +2,7 @@
 #include "daemon/core/realtime.h"
 
 #include <fcntl.h>
+#include <pthread.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -351,6 +352,7 @@ Status ReplaySource::start(FrameSink& sink) {
   }
   stopRequested_.store(false, std::memory_order_relaxed);
   thread_ = std::thread([this, s = &sink] {
+    pthread_setname_np(pthread_self(), "alignd-replay");
     applyRealtime(ThreadRole::kCapture);  // the config's realtime.capture, if any
     run(s);
   });

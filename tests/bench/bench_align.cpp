@@ -370,6 +370,32 @@ void BM_QualitySsim(benchmark::State& state) {
   state.counters["ssim"] = score;
 }
 
+// The same score through OpenCV: cv::resize (INTER_AREA) of the overlap and
+// ssim() (five cv::GaussianBlur calls on CV_32F images), as SsimMeter did
+// before its separable kernel; the reference the meter's tests compare with.
+void BM_QualitySsimOpenCv(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  const AlignedPair p = alignedPair(r);
+  const int k = static_cast<int>(state.range(3));
+  double score = 0.0;
+  cv::Mat sa, sb;
+  for (auto _ : state) {
+    const cv::Mat a = p.reference(p.overlap);
+    const cv::Mat b = p.other(p.overlap);
+    if (k == 1) {
+      score = ssim(a, b);
+    } else {
+      cv::resize(a, sa, cv::Size(a.cols / k, a.rows / k), 0, 0, cv::INTER_AREA);
+      cv::resize(b, sb, cv::Size(b.cols / k, b.rows / k), 0, 0, cv::INTER_AREA);
+      score = ssim(sa, sb);
+    }
+    benchmark::DoNotOptimize(score);
+  }
+  state.counters["threads"] = threads;
+  state.counters["ssim"] = score;
+}
+
 // One disparity measurement of a pair (DisparityTracker::measure: band,
 // pyramid, per-tile phase correlation with two refinements, ground cluster),
 // what the frame path runs on every TrackerOptions::everyNFrames-th set.
@@ -397,6 +423,7 @@ void BM_DisparityMeasure(benchmark::State& state) {
 }
 
 BENCHMARK(BM_QualitySsim)->Apply(sizesThreadsScales);
+BENCHMARK(BM_QualitySsimOpenCv)->Apply(sizesThreadsScales);
 BENCHMARK(BM_DisparityMeasure)->Apply(sizesThreadsScales);
 
 }  // namespace

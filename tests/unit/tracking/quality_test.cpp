@@ -100,12 +100,49 @@ TEST(SsimMeter, DownscaledScoreIsThatOfTheShrunkCopy) {
   Result<SsimMeter> meter = SsimMeter::create(o, size, CV_8UC1);
   ASSERT_TRUE(meter);
   EXPECT_EQ(meter->scale(), 2);
-  cv::Mat sa, sb;
-  cv::resize(a(overlap), sa, cv::Size(280, 210), 0, 0, cv::INTER_AREA);
-  cv::resize(b(overlap), sb, cv::Size(280, 210), 0, 0, cv::INTER_AREA);
-  EXPECT_NEAR(meter->measure(a, b, overlap), ssim(sa, sb), 1e-6);
+  // The shrunk copy: the exact mean of each 2x2 block (INTER_AREA in float).
+  cv::Mat fa, fb, sa, sb;
+  a(overlap).convertTo(fa, CV_32F);
+  b(overlap).convertTo(fb, CV_32F);
+  cv::resize(fa, sa, cv::Size(280, 210), 0, 0, cv::INTER_AREA);
+  cv::resize(fb, sb, cv::Size(280, 210), 0, 0, cv::INTER_AREA);
+  EXPECT_NEAR(meter->measure(a, b, overlap), ssim(sa, sb, 255.0), 1e-5);
   EXPECT_TRUE(std::isnan(meter->measure(a, cv::Mat(size, CV_16UC1), overlap)));
   EXPECT_TRUE(std::isnan(meter->measure(a, b, cv::Rect(0, 0, 10, 10))));
+}
+
+// Every scale and depth against the OpenCV reference (ssim(): five
+// GaussianBlur calls) on the float block means, with 16-bit images that use
+// the whole range.
+TEST(SsimMeter, EveryScaleAndDepthMatchesTheReference) {
+  const cv::Size size(648, 488);
+  const cv::Rect overlap(13, 9, 603, 459);  // odd sizes: the meter trims to whole blocks
+  for (const int type : {CV_8UC1, CV_16UC1}) {
+    cv::Mat a = texture(size, 11);
+    cv::Mat b = withNoise(a, 9.0, 12);
+    if (type == CV_16UC1) {
+      a.convertTo(a, CV_16U, 250.0);
+      b.convertTo(b, CV_16U, 250.0);
+    }
+    for (const int k : {1, 2, 4}) {
+      QualityOptions o;
+      o.downscale = k;
+      Result<SsimMeter> meter = SsimMeter::create(o, size, type);
+      ASSERT_TRUE(meter) << meter.message();
+      const cv::Rect used(overlap.x, overlap.y, overlap.width - overlap.width % k,
+                          overlap.height - overlap.height % k);
+      cv::Mat fa, fb, sa, sb;
+      a(used).convertTo(fa, CV_32F);
+      b(used).convertTo(fb, CV_32F);
+      cv::resize(fa, sa, cv::Size(used.width / k, used.height / k), 0, 0, cv::INTER_AREA);
+      cv::resize(fb, sb, cv::Size(used.width / k, used.height / k), 0, 0, cv::INTER_AREA);
+      const double range = type == CV_8UC1 ? 255.0 : 65535.0;
+      const double want = ssim(sa, sb, range);
+      const double got = meter->measure(a, b, overlap);
+      EXPECT_NEAR(got, want, 1e-5) << "type " << type << " scale " << k;
+      EXPECT_LT(got, 0.999) << "the noise must cost something";
+    }
+  }
 }
 
 TEST(QualitySummary, KeepsMeanAndMinOverTheWindow) {
