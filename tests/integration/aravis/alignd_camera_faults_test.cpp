@@ -66,8 +66,10 @@ bool anyReasonHas(const json& status, const std::string& text) {
   return false;
 }
 
-class ShippedFakeGigeConfig : public ::testing::Test {
+class ShippedFakeGigeConfig : public test::AligndRunFixture {
  protected:
+  ShippedFakeGigeConfig() : AligndRunFixture("alignd-faults") {}
+
   void SetUp() override {
     (void)kEnvironment;
     if (!test::skipReason().empty()) GTEST_SKIP() << test::skipReason();
@@ -89,53 +91,6 @@ class ShippedFakeGigeConfig : public ::testing::Test {
   }
   fs::path socket() const { return dir_ / "alignd.sock"; }
   json status() const { return healthStatus(socket()); }
-
-  fs::path session() const {
-    for (const auto& entry : fs::directory_iterator(dir_ / "out")) {
-      if (entry.is_directory()) return entry.path();
-    }
-    return {};
-  }
-  std::size_t rows() const {
-    const fs::path s = session();
-    if (s.empty() || !fs::exists(s / "index.csv")) return 0;
-    auto r = readIndex(s / "index.csv");
-    return r ? r->size() : 0;
-  }
-  // "camera C: N frames, M unmatched, ..." of the summary; ~0 when absent.
-  std::uint64_t summaryCount(int camera, const std::string& what) const {
-    const std::regex re("camera " + std::to_string(camera) +
-                        ": ([0-9]+) frames, ([0-9]+) unmatched");
-    std::smatch m;
-    const std::string out = alignd_.out();
-    if (!std::regex_search(out, m, re)) return ~0ull;
-    return std::stoull(what == "frames" ? m[1].str() : m[2].str());
-  }
-  int interrupt() {
-    alignd_.signal(SIGINT);
-    return alignd_.wait(60s);
-  }
-  // Every row complete, in sequence, both files there, and both frames of one
-  // firing (host receive times within 3/4 of a period; the next firing is a
-  // whole period away).
-  void checkIndex() {
-    auto rowsRead = readIndex(session() / "index.csv");
-    ASSERT_TRUE(rowsRead) << rowsRead.message();
-    std::uint64_t seq = rowsRead->empty() ? 0 : rowsRead->front().seq;
-    for (const IndexRow& row : rowsRead.value()) {
-      EXPECT_EQ(row.seq, seq++);
-      ASSERT_EQ(row.timestampsNs.size(), 2u);
-      EXPECT_LT(std::abs(row.timestampsNs[0] - row.timestampsNs[1]), kPeriodNs * 3 / 4)
-          << "set " << row.seq;
-      ASSERT_EQ(row.files.size(), 2u);
-      for (const std::string& f : row.files) {
-        EXPECT_GT(fs::file_size(session() / f), 512u * 512u) << f;
-      }
-    }
-  }
-
-  test::TempDir dir_{"alignd-faults"};
-  test::Process alignd_;
 };
 
 TEST_F(ShippedFakeGigeConfig, RecordsAlignedPairsUntilSigintThenClosesTheSession) {
@@ -157,7 +112,7 @@ TEST_F(ShippedFakeGigeConfig, RecordsAlignedPairsUntilSigintThenClosesTheSession
   EXPECT_FALSE(fs::exists(socket()));
   const std::size_t sets = rows();
   EXPECT_GE(sets, 25u);
-  checkIndex();
+  checkIndex(kPeriodNs);
   EXPECT_NE(
       alignd_.out().find("sets: " + std::to_string(sets) + " paired, " + std::to_string(sets) +
                          " aligned, " + std::to_string(sets) + " written"),
@@ -213,7 +168,7 @@ TEST_F(ShippedFakeGigeConfig, ACameraThatStopsAnsweringIsReportedAndPairsResumeW
   EXPECT_TRUE(alignd_.err().find("aravis:127.0.0.2: reconnected") != std::string::npos)
       << alignd_.err();
   ASSERT_EQ(interrupt(), 0) << alignd_.out() << alignd_.err();
-  checkIndex();
+  checkIndex(kPeriodNs);
   // Camera 0's frames of the silent time found no partner, and were counted.
   EXPECT_GT(summaryCount(0, "unmatched"), 0u) << alignd_.out();
 }
@@ -253,7 +208,7 @@ TEST_F(ShippedFakeGigeConfig, IncompleteFramesAreCountedReportedAndNeverAligned)
       << s.dump();
   EXPECT_GT(counters["stream_missing_packets"].get<std::uint64_t>(), 0u) << s.dump();
   ASSERT_EQ(interrupt(), 0) << alignd_.out() << alignd_.err();
-  checkIndex();
+  checkIndex(kPeriodNs);
   // Camera 1 delivered only whole frames, each paired; camera 0's partners of
   // the dropped ones are unmatched.
   const std::size_t sets = rows();

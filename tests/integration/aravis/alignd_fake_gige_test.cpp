@@ -68,8 +68,10 @@ void writeConfig(const fs::path& path, const fs::path& socket) {
       << socket.string() << "}\n";
 }
 
-class AligndOnFakeCameras : public ::testing::Test {
+class AligndOnFakeCameras : public test::AligndRunFixture {
  protected:
+  AligndOnFakeCameras() : AligndRunFixture("alignd-gige") {}
+
   void SetUp() override {
     (void)kEnvironment;
     if (!test::skipReason().empty()) GTEST_SKIP() << test::skipReason();
@@ -84,57 +86,8 @@ class AligndOnFakeCameras : public ::testing::Test {
                               dir_ / "logs"));
   }
 
-  // The session directory alignd made under --out ("" until it exists).
-  fs::path session() const {
-    for (const auto& entry : fs::directory_iterator(dir_ / "out")) {
-      if (entry.is_directory()) return entry.path();
-    }
-    return {};
-  }
-  std::size_t rows() const {
-    const fs::path s = session();
-    if (s.empty() || !fs::exists(s / "index.csv")) return 0;
-    auto r = readIndex(s / "index.csv");
-    return r ? r->size() : 0;
-  }
-  // "camera C: N frames, M unmatched, ..." of the summary.
-  std::uint64_t summaryCount(int camera, const std::string& what) const {
-    const std::regex re("camera " + std::to_string(camera) +
-                        ": ([0-9]+) frames, ([0-9]+) unmatched");
-    std::smatch m;
-    const std::string out = alignd_.out();
-    if (!std::regex_search(out, m, re)) return ~0ull;
-    return std::stoull(what == "frames" ? m[1].str() : m[2].str());
-  }
-  // Stops alignd with SIGINT; its exit code.
-  int interrupt() {
-    alignd_.signal(SIGINT);
-    return alignd_.wait(60s);
-  }
-  // Every row: both files exist, and both frames come from one firing.
-  void checkIndex() {
-    auto rowsRead = readIndex(session() / "index.csv");
-    ASSERT_TRUE(rowsRead) << rowsRead.message();
-    std::uint64_t seq = rowsRead->empty() ? 0 : rowsRead->front().seq;
-    for (const IndexRow& row : rowsRead.value()) {
-      EXPECT_EQ(row.seq, seq++);
-      ASSERT_EQ(row.timestampsNs.size(), 2u);
-      // Host receive times of one firing: apart by the fake camera's 40 ms
-      // trigger poll plus scheduling (~100 ms seen on a loaded machine); a
-      // frame of the next firing would be a whole period (200 ms) away.
-      EXPECT_LT(std::abs(row.timestampsNs[0] - row.timestampsNs[1]), kPeriodNs * 3 / 4)
-          << "set " << row.seq;
-      ASSERT_EQ(row.files.size(), 2u);
-      for (const std::string& f : row.files) {
-        EXPECT_GT(fs::file_size(session() / f), 512u * 512u) << f;
-      }
-    }
-  }
-
-  test::TempDir dir_{"alignd-gige"};
   FakeCamera cam0_{test::kAddress0, "ALIGND0"};
   FakeCamera cam1_{test::kAddress1, "ALIGND1"};
-  test::Process alignd_;
 };
 
 TEST_F(AligndOnFakeCameras, PairsFiftySetsBySoftwareTriggerWithNothingUnmatched) {
@@ -142,7 +95,7 @@ TEST_F(AligndOnFakeCameras, PairsFiftySetsBySoftwareTriggerWithNothingUnmatched)
   ASSERT_TRUE(alignd_.running()) << alignd_.out() << alignd_.err();
   ASSERT_EQ(interrupt(), 0) << alignd_.out() << alignd_.err();
   EXPECT_GE(rows(), 50u);
-  checkIndex();
+  checkIndex(kPeriodNs);
   const std::uint64_t sets = rows();
   for (int c = 0; c < 2; ++c) {
     EXPECT_EQ(summaryCount(c, "unmatched"), 0u) << alignd_.out();
@@ -168,7 +121,7 @@ TEST_F(AligndOnFakeCameras, ALostCameraIsReportedAndItsPairsComeBackWithoutARest
   ASSERT_TRUE(eventually([&] { return rows() >= before + 10; }, 60s)) << alignd_.err();
   ASSERT_TRUE(alignd_.running());
   ASSERT_EQ(interrupt(), 0) << alignd_.out() << alignd_.err();
-  checkIndex();
+  checkIndex(kPeriodNs);
   // Camera 0's frames while camera 1 was away found no partner.
   EXPECT_GT(summaryCount(0, "unmatched"), 0u) << alignd_.out();
 }

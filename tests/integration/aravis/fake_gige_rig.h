@@ -31,12 +31,16 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
+
+#include "daemon/storage/session_writer.h"
+#include "tests/support/process.h"
 
 extern char** environ;
 
@@ -236,5 +240,65 @@ bool eventually(Pred pred, std::chrono::seconds limit) {
   }
   return pred();
 }
+
+// What the end-to-end tests read of one alignd run: the session it made under
+// <dir>/out, its index, its end-of-run summary. Derived fixtures start
+// `alignd_` with `--out <dir>/out`.
+class AligndRunFixture : public ::testing::Test {
+ protected:
+  explicit AligndRunFixture(const char* tempPrefix) : dir_(tempPrefix) {}
+
+  // The session directory alignd made under --out ("" until it exists).
+  std::filesystem::path session() const {
+    for (const auto& entry : std::filesystem::directory_iterator(dir_ / "out")) {
+      if (entry.is_directory()) return entry.path();
+    }
+    return {};
+  }
+  std::size_t rows() const {
+    const std::filesystem::path s = session();
+    if (s.empty() || !std::filesystem::exists(s / "index.csv")) return 0;
+    auto r = readIndex(s / "index.csv");
+    return r ? r->size() : 0;
+  }
+  // "camera C: N frames, M unmatched, ..." of the summary; ~0 when absent.
+  std::uint64_t summaryCount(int camera, const std::string& what) const {
+    const std::regex re("camera " + std::to_string(camera) +
+                        ": ([0-9]+) frames, ([0-9]+) unmatched");
+    std::smatch m;
+    const std::string out = alignd_.out();
+    if (!std::regex_search(out, m, re)) return ~0ull;
+    return std::stoull(what == "frames" ? m[1].str() : m[2].str());
+  }
+  // Stops alignd with SIGINT; its exit code.
+  int interrupt() {
+    alignd_.signal(SIGINT);
+    return alignd_.wait(std::chrono::seconds(60));
+  }
+  // Every row complete, in sequence, both files there, and both frames of one
+  // firing: host receive times apart by the fake camera's 40 ms trigger poll
+  // plus scheduling (~100 ms seen on a loaded machine), under 3/4 of a
+  // period; a frame of the next firing would be a whole period away.
+  void checkIndex(std::int64_t periodNs) {
+    auto rowsRead = readIndex(session() / "index.csv");
+    ASSERT_TRUE(rowsRead) << rowsRead.message();
+    std::uint64_t seq = rowsRead->empty() ? 0 : rowsRead->front().seq;
+    for (const IndexRow& row : rowsRead.value()) {
+      EXPECT_EQ(row.seq, seq++);
+      ASSERT_EQ(row.timestampsNs.size(), 2u);
+      EXPECT_LT(std::abs(row.timestampsNs[0] - row.timestampsNs[1]), periodNs * 3 / 4)
+          << "set " << row.seq;
+      ASSERT_EQ(row.files.size(), 2u);
+      for (const std::string& f : row.files) {
+        EXPECT_GT(std::filesystem::file_size(session() / f),
+                  static_cast<std::uintmax_t>(kFakeWidth) * kFakeHeight)
+            << f;
+      }
+    }
+  }
+
+  TempDir dir_;
+  Process alignd_;
+};
 
 }  // namespace alignd::test
