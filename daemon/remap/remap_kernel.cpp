@@ -21,8 +21,8 @@ HWY_INLINE void scalarPixels(const RemapPlan& plan, const cv::Mat& src, T* out, 
   const cv::Vec2s* xy = plan.xy.ptr<cv::Vec2s>(y);
   const std::uint16_t* f = plan.fraction.ptr<std::uint16_t>(y);
   for (int x = x0; x < x1; ++x) {
-    out[x] =
-        remapPixelScalar<T>(src.data, src.step[0], src.cols, src.rows, xy[x][0], xy[x][1], f[x]);
+    out[x] = remapPixelScalar<T>(src.data, src.step[0], src.cols, src.rows, xy[x][0], xy[x][1],
+                                 f[x], plan.floatSum);
   }
 }
 
@@ -105,8 +105,14 @@ HWY_INLINE void fastChunk8(const std::uint8_t* win, std::size_t step, bool three
   }
 }
 
+// Whether this target can sum 16-bit pixels as cv::remap does: a fused sum
+// needs a real FMA (Highway emulates MulAdd with two roundings elsewhere).
+HWY_INLINE bool simdFloatSum(FloatSum sum) {
+  return sum == FloatSum::kSeparate || HWY_NATIVE_FMA;
+}
+
 // One chunk of a 16-bit image: 32-bit lanes, 4 output pixels per block.
-HWY_INLINE void fastChunk16(const std::uint8_t* win, std::size_t step, bool threeRows,
+HWY_INLINE void fastChunk16(const std::uint8_t* win, std::size_t step, bool threeRows, FloatSum sum,
                             const std::uint16_t* codes, std::uint16_t* out) {
   const D8 d8;
   const hn::Repartition<std::uint32_t, D8> du;
@@ -157,15 +163,24 @@ HWY_INLINE void fastChunk16(const std::uint8_t* win, std::size_t step, bool thre
       b1 = hn::IfThenElse(down, c1, b1);
     }
     // cv::remap's float path (see remap_plan.h): exact float weights, the
-    // four products summed left to right, rounded half to even.
+    // four products summed left to right (fused or not, as cv::remap does),
+    // rounded half to even.
     const auto fxf = hn::Mul(hn::ConvertTo(df, fx), kInv32);
     const auto fyf = hn::Mul(hn::ConvertTo(df, fy), kInv32);
     const auto gxf = hn::Sub(kOne, fxf);
     const auto gyf = hn::Sub(kOne, fyf);
-    auto t = hn::Mul(hn::ConvertTo(df, t0), hn::Mul(gyf, gxf));
-    t = hn::Add(t, hn::Mul(hn::ConvertTo(df, t1), hn::Mul(gyf, fxf)));
-    t = hn::Add(t, hn::Mul(hn::ConvertTo(df, b0), hn::Mul(fyf, gxf)));
-    t = hn::Add(t, hn::Mul(hn::ConvertTo(df, b1), hn::Mul(fyf, fxf)));
+    const auto w00 = hn::Mul(gyf, gxf), w01 = hn::Mul(gyf, fxf);
+    const auto w10 = hn::Mul(fyf, gxf), w11 = hn::Mul(fyf, fxf);
+    const auto p00 = hn::ConvertTo(df, t0), p01 = hn::ConvertTo(df, t1);
+    const auto p10 = hn::ConvertTo(df, b0), p11 = hn::ConvertTo(df, b1);
+    auto t = hn::Mul(p01, w01);
+    if (sum == FloatSum::kFused) {
+      t = hn::MulAdd(p11, w11, hn::MulAdd(p10, w10, hn::MulAdd(p00, w00, t)));
+    } else {
+      t = hn::Add(hn::Mul(p00, w00), t);
+      t = hn::Add(t, hn::Mul(p10, w10));
+      t = hn::Add(t, hn::Mul(p11, w11));
+    }
     const auto r = hn::NearestInt(t);
     hn::StoreU(hn::DemoteTo(dout, r), dout, out + v * lanes);
   }
@@ -202,7 +217,8 @@ void remapRowsT(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0,
         continue;
       }
 #if HWY_TARGET != HWY_SCALAR
-      if (chunk.kind == RemapPlan::ChunkKind::kFast) {
+      if (chunk.kind == RemapPlan::ChunkKind::kFast &&
+          (sizeof(T) == 1 || simdFloatSum(plan.floatSum))) {
         const std::intptr_t first =
             reinterpret_cast<std::intptr_t>(src.data) +
             static_cast<std::intptr_t>(chunk.srcY) * static_cast<std::intptr_t>(src.step[0]) +
@@ -215,7 +231,7 @@ void remapRowsT(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0,
           if constexpr (sizeof(T) == 1) {
             fastChunk8(win, src.step[0], chunk.rows == 3, codes, o);
           } else {
-            fastChunk16(win, src.step[0], chunk.rows == 3, codes, o);
+            fastChunk16(win, src.step[0], chunk.rows == 3, plan.floatSum, codes, o);
           }
           for (std::uint32_t m = chunk.fixupMask; m != 0; m &= m - 1) {
             const int i = __builtin_ctz(m);

@@ -4,6 +4,53 @@
 #include <climits>
 
 namespace alignd {
+namespace {
+
+FloatSum probeFloatSum() {
+  // Pixels (four taps and a table index, from a fixed sequence) whose two sums
+  // round differently, one 2x2 patch each, remapped by cv::remap.
+  constexpr int kCases = 8;
+  cv::Mat src(2, 2 * kCases, CV_16UC1);
+  cv::Mat xy(1, kCases, CV_16SC2);
+  cv::Mat fraction(1, kCases, CV_16UC1);
+  std::uint16_t fused[kCases] = {};
+  std::uint32_t state = 12345u;
+  const auto next = [&state] {
+    state = state * 1664525u + 1013904223u;
+    return state >> 16;
+  };
+  int found = 0;
+  for (int tries = 0; found < kCases && tries < (1 << 22); ++tries) {
+    const float p[4] = {static_cast<float>(next()), static_cast<float>(next()),
+                        static_cast<float>(next()), static_cast<float>(next())};
+    const unsigned index = next() & 1023u;
+    const BilinearWeightsF w = bilinearWeightsF(index);
+    const long a = std::lrint(bilinearSumF(p[0], p[1], p[2], p[3], w, FloatSum::kSeparate));
+    const long b = std::lrint(bilinearSumF(p[0], p[1], p[2], p[3], w, FloatSum::kFused));
+    if (a == b) continue;
+    for (int k = 0; k < 4; ++k) {
+      src.at<std::uint16_t>(k / 2, 2 * found + k % 2) = static_cast<std::uint16_t>(p[k]);
+    }
+    xy.at<cv::Vec2s>(0, found) = cv::Vec2s(static_cast<short>(2 * found), 0);
+    fraction.at<std::uint16_t>(0, found) = static_cast<std::uint16_t>(index);
+    fused[found] = static_cast<std::uint16_t>(b);
+    ++found;
+  }
+  if (found < kCases) return FloatSum::kSeparate;
+  cv::Mat out;
+  cv::remap(src, out, xy, fraction, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
+  for (int i = 0; i < kCases; ++i) {
+    if (out.at<std::uint16_t>(0, i) != fused[i]) return FloatSum::kSeparate;
+  }
+  return FloatSum::kFused;
+}
+
+}  // namespace
+
+FloatSum openCvFloatSum() {
+  static const FloatSum sum = probeFloatSum();
+  return sum;
+}
 
 RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size sourceSize,
                            int elemSize) {
@@ -14,6 +61,7 @@ RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size 
   plan.outputSize = xy.size();
   plan.sourceSize = sourceSize;
   plan.elemSize = elemSize;
+  if (elemSize == 2) plan.floatSum = openCvFloatSum();
   plan.blockPx = kWindowBytes / (2 * elemSize);  // one intermediate lane per output pixel
   plan.chunkPx = kBlocksPerChunk * plan.blockPx;
   plan.chunksPerRow = plan.outputSize.width / plan.chunkPx;

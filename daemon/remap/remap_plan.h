@@ -34,10 +34,23 @@ namespace alignd {
 // 16-bit: cv::remap has no fixed-point path for CV_16U; it uses its float
 // table (exact products of (1 - fx/32), fx/32, ...) and a float sum
 // ((p00 w00 + p01 w01) + p10 w10) + p11 w11, each step rounded to float, then
-// rounds half to even (cvRound). The fast path does the same float operations
-// in the same order; the library is built with -ffp-contract=off so the
-// compiler cannot fuse them into FMAs, which round differently.
+// rounds half to even (cvRound). Whether those steps are fused into FMAs is
+// decided by the compiler that built OpenCV, not by the ISO rules: Debian's
+// arm64 OpenCV (GCC's default -ffp-contract=fast, FMA in the base ISA) computes
+// fma(p11, w11, fma(p10, w10, fma(p00, w00, p01 w01))), its amd64 build rounds
+// every product and sum. openCvFloatSum() finds out which one the linked
+// cv::remap does; both paths do exactly that (the library is built with
+// -ffp-contract=off so this compiler fuses nothing on its own).
 // Source taps outside the image read as 0 on both paths.
+enum class FloatSum : std::uint8_t {
+  kSeparate,  // ((p00 w00 + p01 w01) + p10 w10) + p11 w11, every step rounded
+  kFused,     // fma(p11, w11, fma(p10, w10, fma(p00, w00, p01 w01)))
+};
+
+// How the cv::remap this program runs sums 16-bit pixels: found once, by
+// running it on pixels where the two sums round to different grey levels.
+FloatSum openCvFloatSum();
+
 struct RemapPlan {
   enum class ChunkKind : std::uint8_t {
     kZero,  // every pixel entirely outside the source: the output is 0
@@ -64,9 +77,10 @@ struct RemapPlan {
 
   cv::Size outputSize;
   cv::Size sourceSize;
-  int elemSize = 1;  // bytes per source pixel: 1 or 2
-  int blockPx = 8;   // output pixels per block
-  int chunkPx = 32;  // output pixels per chunk
+  int elemSize = 1;                         // bytes per source pixel: 1 or 2
+  FloatSum floatSum = FloatSum::kSeparate;  // 16-bit images: as openCvFloatSum()
+  int blockPx = 8;                          // output pixels per block
+  int chunkPx = 32;                         // output pixels per chunk
   int chunksPerRow = 0;
   std::vector<Chunk> chunks;         // outputSize.height * chunksPerRow
   std::vector<std::uint16_t> codes;  // per chunk pixel, chunk-major within a row
@@ -104,10 +118,22 @@ inline BilinearWeightsF bilinearWeightsF(unsigned index) {
   return {(1.0f - fy) * (1.0f - fx), (1.0f - fy) * fx, fy * (1.0f - fx), fy * fx};
 }
 
+// cv::remap's 16-bit bilinear sum before rounding.
+inline float bilinearSumF(float p00, float p01, float p10, float p11, const BilinearWeightsF& w,
+                          FloatSum sum) {
+  if (sum == FloatSum::kFused) {
+    return std::fma(p11, w.w11, std::fma(p10, w.w10, std::fma(p00, w.w00, p01 * w.w01)));
+  }
+  float t = p00 * w.w00;
+  t = t + p01 * w.w01;
+  t = t + p10 * w.w10;
+  return t + p11 * w.w11;
+}
+
 // One output pixel exactly as cv::remap computes it (BORDER_CONSTANT 0).
 template <typename T>
 inline T remapPixelScalar(const std::uint8_t* src, std::size_t step, int width, int height, int sx,
-                          int sy, unsigned index) {
+                          int sy, unsigned index, FloatSum floatSum) {
   static_assert(sizeof(T) == 1 || sizeof(T) == 2);
   if (sx >= width || sx + 1 < 0 || sy >= height || sy + 1 < 0) return T(0);
   const auto at = [&](int x, int y) -> int {
@@ -121,11 +147,10 @@ inline T remapPixelScalar(const std::uint8_t* src, std::size_t step, int width, 
     const int v = (sum + 16384) >> 15;
     return static_cast<T>(v < 0 ? 0 : (v > 255 ? 255 : v));
   } else {
-    const BilinearWeightsF w = bilinearWeightsF(index);
-    float t = static_cast<float>(at(sx, sy)) * w.w00;
-    t = t + static_cast<float>(at(sx + 1, sy)) * w.w01;
-    t = t + static_cast<float>(at(sx, sy + 1)) * w.w10;
-    t = t + static_cast<float>(at(sx + 1, sy + 1)) * w.w11;
+    const float t =
+        bilinearSumF(static_cast<float>(at(sx, sy)), static_cast<float>(at(sx + 1, sy)),
+                     static_cast<float>(at(sx, sy + 1)), static_cast<float>(at(sx + 1, sy + 1)),
+                     bilinearWeightsF(index), floatSum);
     const long v = std::lrint(t);  // round half to even, as cvRound
     return static_cast<T>(v < 0 ? 0 : (v > 65535 ? 65535 : v));
   }

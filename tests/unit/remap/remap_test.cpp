@@ -307,7 +307,16 @@ TEST(RemapTargets, EverySimdTargetBuiltHereMatchesOpenCv) {
     }
   }
   hwy::SetSupportedTargetsForTest(0);
+  std::cout << "[ remap    ] cv::remap's 16-bit sum here: "
+            << (openCvFloatSum() == FloatSum::kFused ? "fused (FMA)" : "separate roundings")
+            << "\n";
+#if HWY_ARCH_X86
+  // The x86-64 machines the suite runs on have SSE4 and AVX2 at least.
   EXPECT_GE(seen.size(), 2u) << "only one SIMD target was exercised";
+#else
+  // A NEON-only arm64 CPU (Cortex-A57/A72, Carmel) has one target; SVE CPUs more.
+  EXPECT_GE(seen.size(), 1u) << "no SIMD target was exercised";
+#endif
 }
 
 TEST(FusedMapRemapper, FastKernelBehindApplyGivesTheSameAlignedImages) {
