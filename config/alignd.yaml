@@ -80,6 +80,20 @@ disparity:
   # altitude_m (d = f*B/Z) if given instead, else from 0. The index records
   # each set's disparity and its source (fixed/altitude, then tracked).
 
+# The output geometry. rectified: every camera is rectified into the common
+# frame of the stereo rectification (the published method, two remaps per pair).
+# reference: the output keeps camera 0's own geometry and field of view, and
+# every other camera is mapped straight into it with one map (undistort, the
+# ground plane's homography at the disparity in use, its own lens); the
+# disparity means the same ground in both modes. `alignd replay --align-mode`.
+align:
+  mode: rectified           # rectified | reference (default rectified)
+  # reference_passthrough_px: 0.1  # mode reference: camera 0's image is written as
+  #                         # it is (no remap) when undistorting it would move no
+  #                         # pixel further than this, else it gets one
+  #                         # undistort-only remap; >= 0 (default 0.1). A large
+  #                         # value keeps camera 0's lens distortion in the output.
+
 # The disparity tracker of `disparity.mode: auto` (ignored in the other modes).
 # It runs off the align thread, on the quality stage.
 tracker:
@@ -94,7 +108,9 @@ tracker:
   ground_cluster_px: 0.5    # half width of the ground cluster (px): trees/buildings fall outside
   window: 5                 # Hampel filter window (measurements), 1..101
   hampel_k: 3.0             # Hampel rejection, in robust standard deviations
-  max_rate_px_per_s: 5.0    # rate limit of the filtered disparity (px/s)
+  max_climb_rate_mps: 20.0  # fastest climb/descent (m/s): rate limit d^2 * this / (f*B); 0: use the next
+  max_rate_px_per_s: 5.0    # rate limit of the filtered disparity (px/s) when max_climb_rate_mps is 0
+  predict_intervals: 1.0    # request the trend predicted this many measuring intervals ahead, 0..10
   threshold_px: 0.1         # rebuild the maps when the filtered value moved this far (px)
   fit_plane: false          # also fit d(x, y) = a + b*x + c*y over the ground tiles
 
@@ -144,6 +160,13 @@ storage:
   #   every_frame  fdatasync of every file before its rename and of the index row
   fsync: index
   fsync_interval_ms: 1000   # default 1000
+  # Each camera's frame as captured (before alignment) beside the aligned one,
+  # as raw/cam<i>/<seq>.<ext>, so that a session can be re-aligned later bit for
+  # bit (`alignd replay --session DIR --out OUT`); the index gets the columns
+  # disparity_exact and raw_cam<i>. Doubles what a set takes on disk.
+  raw:
+    enabled: false          # default false
+    format: pgm             # pgm | tiff | png (default: the same as `format`)
 
 # Health and control socket (Unix domain, mode 0660). --socket overrides.
 health:

@@ -2,6 +2,7 @@
 add_library(alignd_align STATIC
   calibration.cpp
   fused_map.cpp
+  reference_geometry.cpp
   rig_aligner.cpp)
 add_library(alignd::align ALIAS alignd_align)
 target_link_libraries(alignd_align PUBLIC alignd::core alignd::remap opencv_core opencv_imgproc opencv_calib3d)

@@ -81,6 +81,15 @@ Status validateTrackerOptions(const TrackerOptions& o) {
   if (!(o.maxRatePxPerS > 0.0)) {
     return bad("max_rate_px_per_s", "must be > 0, got " + num(o.maxRatePxPerS));
   }
+  if (!(o.maxClimbRateMps >= 0.0) || !std::isfinite(o.maxClimbRateMps)) {
+    return bad("max_climb_rate_mps", "must be >= 0, got " + num(o.maxClimbRateMps));
+  }
+  if (!(o.focalBaselinePxM >= 0.0) || !std::isfinite(o.focalBaselinePxM)) {
+    return bad("focal_baseline_px_m", "must be >= 0, got " + num(o.focalBaselinePxM));
+  }
+  if (!(o.predictIntervals >= 0.0 && o.predictIntervals <= 10.0)) {
+    return bad("predict_intervals", "must be in [0, 10], got " + num(o.predictIntervals));
+  }
   if (!(o.thresholdPx >= 0.0) || !std::isfinite(o.thresholdPx)) {
     return bad("threshold_px", "must be >= 0, got " + num(o.thresholdPx));
   }
@@ -89,57 +98,140 @@ Status validateTrackerOptions(const TrackerOptions& o) {
 
 // --- DisparityFilter --------------------------------------------------------
 
-DisparityFilter::DisparityFilter(int window, double hampelK, double maxRatePxPerS)
+namespace {
+constexpr double kNoiseFloorPx = 0.02;  // least spread / least consistent step (px)
+constexpr int kLineMinSamples = 4;      // a line needs room for an outlier
+}  // namespace
+
+DisparityFilter::DisparityFilter(int window, double hampelK, double maxRatePxPerS,
+                                 double maxClimbRateMps, double focalBaselinePxM)
     : ring_(static_cast<std::size_t>(std::max(window, 1))),
-      scratch_(ring_.size()),
+      scratch_(2 * ring_.size()),
       hampelK_(hampelK),
-      maxRate_(maxRatePxPerS) {}
+      maxRate_(maxRatePxPerS),
+      maxClimb_(maxClimbRateMps),
+      focalBaseline_(focalBaselinePxM) {}
 
 void DisparityFilter::reset() {
   count_ = 0;
   next_ = 0;
   ready_ = false;
   value_ = 0.0;
+  trend_ = 0.0;
+  intervalS_ = 0.0;
   lastNs_ = 0;
 }
 
-double DisparityFilter::median(int count) {
-  std::copy(ring_.begin(), ring_.begin() + count, scratch_.begin());
-  return medianOf(scratch_, count);
+const DisparityFilter::Sample& DisparityFilter::at(int age) const {
+  const int capacity = static_cast<int>(ring_.size());
+  return ring_[static_cast<std::size_t>((next_ - 1 - age + 2 * capacity) % capacity)];
+}
+
+double DisparityFilter::rateLimitPxPerS(double d) const {
+  if (maxClimb_ > 0.0 && focalBaseline_ > 0.0) return d * d * maxClimb_ / focalBaseline_;
+  return maxRate_;
+}
+
+double DisparityFilter::predict(std::int64_t timestampNs) const {
+  const double ahead =
+      timestampNs > lastNs_ ? static_cast<double>(timestampNs - lastNs_) * 1e-9 : 0.0;
+  return value_ + trend_ * ahead;
 }
 
 bool DisparityFilter::push(double d, std::int64_t timestampNs) {
   if (!std::isfinite(d)) return false;
   const int capacity = static_cast<int>(ring_.size());
-  ring_[static_cast<std::size_t>(next_)] = d;
+  const std::int64_t previousNs = lastNs_;
+  const bool hadPrevious = count_ > 0;
+  ring_[static_cast<std::size_t>(next_)] = Sample{d, timestampNs, true};
   next_ = (next_ + 1) % capacity;
   count_ = std::min(count_ + 1, capacity);
+  // Times relative to the newest measurement, in seconds.
+  auto tau = [&](int age) { return static_cast<double>(at(age).t - timestampNs) * 1e-9; };
 
-  const double m = median(count_);
+  // The line through the window: its value at the newest time (a) and slope.
+  double a = 0.0;
+  double slope = 0.0;
+  if (count_ >= kLineMinSamples) {
+    // Siegel's repeated median: per point the median slope to the others,
+    // then the median of those (robust to almost half the window).
+    double* inner = scratch_.data() + ring_.size();
+    int points = 0;
+    for (int i = 0; i < count_; ++i) {
+      int pairs = 0;
+      for (int j = 0; j < count_; ++j) {
+        const double dt = tau(i) - tau(j);
+        if (j != i && std::abs(dt) > 1e-9) inner[pairs++] = (at(i).d - at(j).d) / dt;
+      }
+      if (pairs > 0) {
+        std::nth_element(inner, inner + pairs / 2, inner + pairs);
+        double m = inner[pairs / 2];
+        if (pairs % 2 == 0) m = 0.5 * (m + *std::max_element(inner, inner + pairs / 2));
+        scratch_[static_cast<std::size_t>(points++)] = m;
+      }
+    }
+    slope = points > 0 ? medianOf(scratch_, points) : 0.0;
+    for (int i = 0; i < count_; ++i) {
+      scratch_[static_cast<std::size_t>(i)] = at(i).d - slope * tau(i);
+    }
+    a = medianOf(scratch_, count_);
+  } else {
+    for (int i = 0; i < count_; ++i) scratch_[static_cast<std::size_t>(i)] = at(i).d;
+    a = medianOf(scratch_, count_);
+  }
   for (int i = 0; i < count_; ++i) {
-    scratch_[static_cast<std::size_t>(i)] = std::abs(ring_[static_cast<std::size_t>(i)] - m);
+    scratch_[static_cast<std::size_t>(i)] = std::abs(at(i).d - (a + slope * tau(i)));
   }
   const double sigma = 1.4826 * medianOf(scratch_, count_);
   // A floor on the spread: a window of near-identical values (MAD ~ 0) would
   // otherwise call every new value an outlier.
-  const double limit = hampelK_ * std::max(sigma, 0.02);
-  const bool inlier = std::abs(d - m) <= limit;
-  const double target = inlier ? d : m;
+  const double limit = hampelK_ * std::max(sigma, kNoiseFloorPx);
+  const bool inlier = std::abs(d - a) <= limit;
+  ring_[static_cast<std::size_t>((next_ - 1 + capacity) % capacity)].inlier = inlier;
+  // An outlier is replaced by where the filter expected this measurement.
+  const double target = inlier ? d : (ready_ ? predict(timestampNs) : a);
+  intervalS_ = hadPrevious && timestampNs > previousNs
+                   ? static_cast<double>(timestampNs - previousNs) * 1e-9
+                   : intervalS_;
 
   if (!ready_) {
-    if (count_ < std::min(3, capacity)) {
-      lastNs_ = timestampNs;
-      return inlier;
-    }
-    ready_ = true;
-    value_ = m;
     lastNs_ = timestampNs;
+    if (count_ < std::min(3, capacity)) return inlier;
+    ready_ = true;
+    for (int i = 0; i < count_; ++i) scratch_[static_cast<std::size_t>(i)] = at(i).d;
+    value_ = medianOf(scratch_, count_);
+    trend_ = 0.0;
     return inlier;
   }
   const double dt = timestampNs > lastNs_ ? static_cast<double>(timestampNs - lastNs_) * 1e-9 : 0.0;
   lastNs_ = std::max(lastNs_, timestampNs);
-  const double step = maxRate_ * dt;
+  const double rate = rateLimitPxPerS(std::max(value_, target));
+  const double step = rate * dt;
   value_ += std::clamp(target - value_, -step, step);
+
+  // The trend, while the inliers of the window move consistently.
+  trend_ = 0.0;
+  if (count_ >= kLineMinSamples) {
+    int sign = 0;
+    int steps = 0;
+    bool consistent = true;
+    const Sample* newer = nullptr;
+    for (int i = 0; i < count_ && consistent; ++i) {
+      const Sample& s = at(i);
+      if (!s.inlier) continue;
+      if (newer != nullptr) {
+        const double inc = newer->d - s.d;
+        const int sg = inc > kNoiseFloorPx ? 1 : (inc < -kNoiseFloorPx ? -1 : 0);
+        consistent = sg != 0 && (sign == 0 || sg == sign);
+        sign = sg;
+        ++steps;
+      }
+      newer = &s;
+    }
+    if (consistent && steps >= kLineMinSamples - 1) {
+      trend_ = std::clamp(slope, -rateLimitPxPerS(value_), rateLimitPxPerS(value_));
+    }
+  }
   return inlier;
 }
 
@@ -176,7 +268,8 @@ DisparityTracker::DisparityTracker(const TrackerOptions& options, cv::Size image
       imageType_(imageType),
       direction_(shiftPerPixel / cv::norm(shiftPerPixel)),
       perPixel_(cv::norm(shiftPerPixel)),
-      filter_(options.window, options.hampelK, options.maxRatePxPerS),
+      filter_(options.window, options.hampelK, options.maxRatePxPerS, options.maxClimbRateMps,
+              options.focalBaselinePxM),
       requested_(initialDisparityPx) {
   const int k = options.downscale;
   const int t = options.tileSize;
@@ -462,7 +555,8 @@ DisparityTracker::Update DisparityTracker::update(const cv::Mat& reference, cons
   u.measurement = measure(reference, other, overlap, disparityInUsePx);
   if (u.measurement.valid) u.inlier = filter_.push(u.measurement.disparityPx, timestampNs);
   u.filterReady = filter_.ready();
-  u.filteredPx = filter_.value();
+  u.trendPxPerS = filter_.trendPxPerS();
+  u.filteredPx = filter_.value() + u.trendPxPerS * options_.predictIntervals * filter_.intervalS();
   if (u.filterReady && std::abs(u.filteredPx - requested_) > options_.thresholdPx) {
     requested_ = u.filteredPx;
     u.changed = true;

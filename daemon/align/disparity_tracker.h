@@ -23,9 +23,19 @@ struct TrackerOptions {
   double groundClusterPx = 0.5;  // half width of the ground cluster (full-resolution px)
   int window = 5;                // Hampel window (estimates)
   double hampelK = 3.0;          // Hampel rejection, in robust standard deviations
-  double maxRatePxPerS = 5.0;    // rate limit of the filtered disparity
-  double thresholdPx = 0.1;      // report a new disparity when the filter moved this far
-  bool fitPlane = false;         // also fit d(x, y) = a + b·x + c·y over the ground tiles
+  double maxRatePxPerS = 5.0;    // rate limit when the climb rate cannot be converted (below)
+  // Rate limit from the physics: d = f·B/Z moves at |dd/dt| = d²·|dZ/dt| / (f·B),
+  // so with focalBaselinePxM (f·B, px·m) known the limit is d²·maxClimbRateMps/(f·B)
+  // at the current disparity; 0 in either field: maxRatePxPerS.
+  double maxClimbRateMps = 20.0;  // fastest climb or descent of the platform (m/s)
+  double focalBaselinePxM = 0.0;  // f·B of the camera pair; set by the owner from the
+                                  // calibration (RigAligner::disparityForAltitude(1)), not config
+  // The disparity asked for is the filter's trend predicted this many
+  // measuring intervals past the measurement: new maps come into use after
+  // the measurement, not at it. 0: no prediction.
+  double predictIntervals = 1.0;
+  double thresholdPx = 0.1;  // report a new disparity when the filter moved this far
+  bool fitPlane = false;     // also fit d(x, y) = a + b·x + c·y over the ground tiles
 };
 
 // Checks ranges; the error names the field (config key) and the reason.
@@ -53,36 +63,73 @@ struct DisparityMeasurement {
   DisparityPlane plane;      // absolute disparity; valid only with fitPlane
 };
 
-// Robust time filter of disparity measurements: a causal Hampel filter over
-// the last `window` measurements (a measurement further than hampelK robust
-// standard deviations from the window's median is replaced by the median),
-// then a rate limit on the output. States: acquiring (fewer than
-// min(3, window) measurements: no output) -> tracking (the first output is
-// the median of the measurements so far, not rate limited; later outputs
-// move by at most maxRatePxPerS · dt). Allocates only at construction.
+// Robust time filter of disparity measurements, aware of a trend (climb,
+// descent). With at least four measurements in the window it fits a robust
+// line d(t) = a + s·t to the last `window` measurements (Siegel's repeated
+// median: s the median over the points of each point's median slope to the
+// others, a the median of the intercepts) and runs a Hampel test on the
+// residuals of that line: a measurement further than hampelK robust
+// standard deviations (1.4826 · median |residual|, at least 0.02 px) from
+// the line is an outlier and replaced by the filter's prediction for its
+// time (the last output moved along the trend). Residuals of a line, not of the window's median, so
+// a climb is not taken for a run of outliers and an outlier during a climb is still caught. With
+// fewer measurements (or window < 4) the line is the window's median (a plain Hampel filter): three
+// points cannot tell a step from a ramp.
+//
+// The output then moves towards that value by at most the rate limit · dt
+// (rateLimitPxPerS(): from the platform's climb rate, see TrackerOptions).
+// The trend s is used for prediction only while the window's inliers move
+// consistently (every step between successive inliers larger than 0.02 px
+// and of one sign): a step in the ground height (a roof) is not extrapolated
+// into an overshoot, a ramp is. States: acquiring (fewer than min(3, window)
+// measurements: no output) -> tracking (the first output is the median of
+// the measurements so far, not rate limited). Allocates only at
+// construction.
 //
 // Thread safety: none; one thread owns it.
 class DisparityFilter {
  public:
-  DisparityFilter(int window, double hampelK, double maxRatePxPerS);
+  // maxClimbRateMps, focalBaselinePxM: the physics rate limit (both > 0),
+  // else the constant maxRatePxPerS.
+  DisparityFilter(int window, double hampelK, double maxRatePxPerS, double maxClimbRateMps = 0.0,
+                  double focalBaselinePxM = 0.0);
 
   // Adds a measurement taken at timestampNs (monotonic; a non-increasing
   // timestamp allows no movement). Returns true if it was an inlier.
   bool push(double disparityPx, std::int64_t timestampNs);
   bool ready() const { return ready_; }
-  double value() const { return value_; }  // valid once ready()
+  double value() const { return value_; }  // at the last measurement; valid once ready()
+  // The trend (px/s) while the window moves consistently, else 0; bounded
+  // by the rate limit.
+  double trendPxPerS() const { return trend_; }
+  // The time between the last two measurements (s), 0 before the second.
+  double intervalS() const { return intervalS_; }
+  // value() extrapolated along the trend to timestampNs (not before the
+  // last measurement).
+  double predict(std::int64_t timestampNs) const;
+  // The most the disparity can move per second at disparity d.
+  double rateLimitPxPerS(double d) const;
   void reset();
 
  private:
-  double median(int count);
-  std::vector<double> ring_;
-  std::vector<double> scratch_;
+  struct Sample {
+    double d = 0.0;
+    std::int64_t t = 0;
+    bool inlier = true;
+  };
+  const Sample& at(int age) const;  // 0 = newest
+  std::vector<Sample> ring_;
+  std::vector<double> scratch_;  // 2 · window: per-point slopes and their median slopes
   int count_ = 0;
   int next_ = 0;
   double hampelK_;
   double maxRate_;
+  double maxClimb_;
+  double focalBaseline_;
   bool ready_ = false;
   double value_ = 0.0;
+  double trend_ = 0.0;
+  double intervalS_ = 0.0;
   std::int64_t lastNs_ = 0;
 };
 
@@ -143,7 +190,10 @@ class DisparityTracker {
     DisparityMeasurement measurement;
     bool inlier = false;       // the filter kept the measurement
     bool filterReady = false;  // filteredPx is meaningful
+    // The filtered disparity predicted along the trend to when new maps come
+    // into use (predictIntervals measuring intervals past this measurement).
     double filteredPx = 0.0;
+    double trendPxPerS = 0.0;     // the filter's trend (0: none)
     bool changed = false;         // rebuild the maps with newDisparityPx
     double newDisparityPx = 0.0;  // the disparity to use (== requested())
   };

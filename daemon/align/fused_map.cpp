@@ -2,6 +2,8 @@
 
 #include <cassert>
 #include <cstdint>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/calib3d.hpp>
@@ -72,7 +74,41 @@ FusedRectifyMap FusedRectifyMap::build(const CameraIntrinsics& intrinsics,
   return map;
 }
 
+FusedRectifyMap FusedRectifyMap::fromFixedPoint(cv::Mat xy, cv::Mat fraction, cv::Size sourceSize) {
+  if (xy.empty() || xy.type() != CV_16SC2 || fraction.type() != CV_16UC1 ||
+      fraction.size() != xy.size() || sourceSize.width <= 0 || sourceSize.height <= 0) {
+    return {};
+  }
+  FusedRectifyMap map;
+  map.xy_ = std::move(xy);
+  map.fraction_ = std::move(fraction);
+  map.sourceSize_ = sourceSize;
+  map.valid_ = largestValidRect(map.xy_, map.fraction_, map.sourceSize_);
+  return map;
+}
+
+FusedRectifyMap FusedRectifyMap::passthrough(cv::Size size) {
+  FusedRectifyMap map;
+  if (size.width <= 0 || size.height <= 0) return map;
+  map.passthrough_ = true;
+  map.sourceSize_ = size;
+  map.valid_ = cv::Rect(cv::Point(0, 0), size);
+  return map;
+}
+
 Status FusedRectifyMap::useRemapper(std::string_view name, int pixelType) {
+  if (passthrough_) {
+    // Nothing to resample; the name is still checked so that a typo is caught here.
+    if (name != kOpenCvRemapperName && name != kFastRemapperName) {
+      return Status::error("remapper: unknown name '" + std::string(name) +
+                           "' (expected 'opencv' or 'fast')");
+    }
+    if (pixelType != CV_8UC1 && pixelType != CV_16UC1) {
+      return Status::error(
+          "remap map: field 'sourceType': only CV_8UC1 and CV_16UC1 are supported");
+    }
+    return Status::ok();
+  }
   if (xy_.empty()) return Status::error("remapper: the map is empty");
   auto made = makeRemapper(name, {xy_, fraction_, sourceSize_, pixelType});
   if (!made) return made.status();
@@ -83,10 +119,14 @@ Status FusedRectifyMap::useRemapper(std::string_view name, int pixelType) {
 bool FusedRectifyMap::apply(const cv::Mat& src, cv::Mat& dst) const {
   // One comparison per frame; cv::remap would silently reallocate a dst of the
   // wrong size or type, which the frame pool must never see.
-  const bool fits = !xy_.empty() && src.size() == sourceSize_ && dst.size() == xy_.size() &&
+  const bool fits = !empty() && src.size() == sourceSize_ && dst.size() == outputSize() &&
                     dst.type() == src.type() && dst.data != src.data;
   assert(fits && "FusedRectifyMap::apply: src/dst size or type mismatch");
   if (!fits) return false;
+  if (passthrough_) {
+    src.copyTo(dst);  // same size and type: copies into dst's buffer, never reallocates
+    return true;
+  }
   if (remapper_) return remapper_->remap(src, dst).isOk();  // checks type, never throws
   try {
     cv::remap(src, dst, xy_, fraction_, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar());

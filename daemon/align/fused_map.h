@@ -35,6 +35,15 @@ class FusedRectifyMap {
   static FusedRectifyMap build(const CameraIntrinsics& intrinsics, const cv::Matx33d& rectRotation,
                                const cv::Matx33d& newCamera, cv::Size outputSize,
                                cv::Size sourceSize = {});
+  // A map built elsewhere in OpenCV's fixed-point form (xy CV_16SC2, fraction
+  // CV_16UC1, both of the output size; cv::convertMaps gives them). Empty if
+  // the types or sizes do not match.
+  static FusedRectifyMap fromFixedPoint(cv::Mat xy, cv::Mat fraction, cv::Size sourceSize);
+  // The map that leaves an image as it is (output = source, same size):
+  // apply() is one copy, no resampling; xy() and fraction() are empty and
+  // validRect() is the whole image. For a reference camera whose own geometry
+  // is the output geometry (see reference_geometry.h).
+  static FusedRectifyMap passthrough(cv::Size size);
 
   // The hot path: exactly one cv::remap (INTER_LINEAR, BORDER_CONSTANT 0).
   // src must be sourceSize(); dst must be pre-sized to outputSize() with src's
@@ -45,13 +54,14 @@ class FusedRectifyMap {
 
   const cv::Mat& xy() const { return xy_; }              // CV_16SC2 integer source coordinates
   const cv::Mat& fraction() const { return fraction_; }  // CV_16UC1 interpolation table index
-  cv::Size outputSize() const { return xy_.size(); }
+  cv::Size outputSize() const { return passthrough_ ? sourceSize_ : xy_.size(); }
   cv::Size sourceSize() const { return sourceSize_; }
   // The largest axis-aligned rectangle of output pixels whose source position
   // (at the map's 1/32 pixel resolution) lies inside [0, w-1] x [0, h-1] of
   // the source, so that nothing in it is border fill.
   cv::Rect validRect() const { return valid_; }
-  bool empty() const { return xy_.empty(); }
+  bool empty() const { return xy_.empty() && !passthrough_; }
+  bool isPassthrough() const { return passthrough_; }
 
   // Makes apply() run the remapper called `name` ("opencv" or "fast", see
   // daemon/remap/remapper.h; the same result either way) for images of
@@ -66,6 +76,7 @@ class FusedRectifyMap {
   cv::Mat fraction_;
   cv::Size sourceSize_;
   cv::Rect valid_;
+  bool passthrough_ = false;
   std::shared_ptr<const Remapper> remapper_;  // immutable; copies of the map share it
 };
 

@@ -4,6 +4,8 @@
 
 #include <opencv2/calib3d.hpp>
 
+#include "daemon/align/reference_geometry.h"
+
 namespace alignd {
 
 // Geometry (x_i = R_i·x_0 + T_i, R1 = stereoRectify's rotation of camera 0):
@@ -63,11 +65,23 @@ Result<RigAligner> RigAligner::create(const RigCalibration& calibration,
     a.shiftPerPixel_.push_back(cv::Vec2d(b[0], b[1]) / a.baseline_);
     a.focalPerPixel_.push_back(i == 0 ? 0.0 : -b[2] / a.baseline_);
   }
+  if (options.mode == AlignMode::kReference) {
+    ReferenceGeometry::Options ro;
+    ro.passthroughMaxPx = options.referencePassthroughMaxPx;
+    auto geometry = ReferenceGeometry::create(calibration, rect0, a.focalPx_, a.baseline_, ro);
+    if (!geometry) return geometry.status();
+    a.reference_ = std::make_shared<const ReferenceGeometry>(std::move(geometry).value());
+  }
   return a;
+}
+
+cv::Vec2d RigAligner::alignedShiftPerPixel(int i) const {
+  return reference_ ? reference_->shiftPerPixel(i) : shiftPerPixel_[static_cast<std::size_t>(i)];
 }
 
 std::unique_ptr<MapSet> RigAligner::buildMaps(double disparityPx) const {
   if (!std::isfinite(disparityPx) || rectRotations_.empty()) return nullptr;
+  if (reference_) return reference_->buildMaps(disparityPx);
   auto set = std::make_unique<MapSet>();
   set->disparityPx = disparityPx;
   set->maps.reserve(rectRotations_.size());

@@ -20,11 +20,24 @@ struct MapSet {
   cv::Rect validOverlap;
 };
 
+class ReferenceGeometry;
+
+// The output geometry (config `align.mode`). kRectified: every camera is
+// rectified into the common frame of cv::stereoRectify (the published method).
+// kReference: the output keeps the reference camera's own geometry and every
+// other camera is mapped straight into it (reference_geometry.h).
+enum class AlignMode { kRectified, kReference };
+
 // Options of the rectification.
 struct RectifyOptions {
   // cv::stereoRectify's alpha: 0 keeps only valid pixels, 1 keeps all source
-  // pixels, -1 lets OpenCV choose.
+  // pixels, -1 lets OpenCV choose. The rectified frame also defines the ground
+  // plane and the disparity (d = f·B/Z) of kReference; its output is not cropped.
   double alpha = 0.0;
+  AlignMode mode = AlignMode::kRectified;
+  // kReference: the reference image is passed through without resampling when
+  // its undistortion moves no pixel further than this (pixels, >= 0).
+  double referencePassthroughMaxPx = 0.1;
 };
 
 // Turns a RigCalibration into maps. The common rectified frame is the one
@@ -48,7 +61,8 @@ class RigAligner {
   static Result<RigAligner> create(const RigCalibration& calibration,
                                    const RectifyOptions& options = {});
 
-  // Builds all cameras' maps for the given disparity (a few tens of ms).
+  // Builds all cameras' maps for the given disparity (a few tens of ms), in
+  // the geometry of mode().
   // nullptr if disparityPx is not finite (or OpenCV fails, which a validated
   // calibration does not make it do).
   std::unique_ptr<MapSet> buildMaps(double disparityPx) const;
@@ -59,6 +73,14 @@ class RigAligner {
   double altitudeForDisparity(double disparityPx) const;
 
   cv::Size outputSize() const { return outputSize_; }
+  AlignMode mode() const { return reference_ ? AlignMode::kReference : AlignMode::kRectified; }
+  // kReference: the builder of its maps; nullptr in kRectified.
+  const ReferenceGeometry* referenceGeometry() const { return reference_.get(); }
+  // How camera i's aligned image moves against the reference per pixel of
+  // disparity error, in the output geometry: shiftPerPixel(i) in kRectified,
+  // ReferenceGeometry::shiftPerPixel(i) in kReference. What the disparity
+  // tracker measures along.
+  cv::Vec2d alignedShiftPerPixel(int i) const;
   int cameraCount() const { return static_cast<int>(rectRotations_.size()); }
   double rectifiedFocalPx() const { return focalPx_; }
   double baseline() const { return baseline_; }  // |b_1| in the calibration's unit
@@ -86,6 +108,7 @@ class RigAligner {
   std::vector<cv::Matx33d> newCameras_;
   std::vector<cv::Vec2d> shiftPerPixel_;
   std::vector<double> focalPerPixel_;
+  std::shared_ptr<const ReferenceGeometry> reference_;  // kReference only; immutable
 };
 
 }  // namespace alignd

@@ -5,7 +5,8 @@ if(ALIGND_SANITIZE)
 endif()
 configure_file(version.h.in ${CMAKE_CURRENT_BINARY_DIR}/generated/daemon/app/version.h @ONLY)
 
-add_library(alignd_app STATIC daemon_config.cpp run.cpp health_bridge.cpp provenance.cpp)
+add_library(alignd_app STATIC daemon_config.cpp run.cpp health_bridge.cpp provenance.cpp
+  session_replay.cpp)
 add_library(alignd::app ALIAS alignd_app)
 target_include_directories(alignd_app PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(alignd_app PUBLIC alignd::pipeline alignd::drivers alignd::yaml alignd::health spdlog::spdlog)

@@ -96,6 +96,18 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
   }
   d.finish();
 
+  // align: the output geometry (RectifyOptions, daemon/align/rig_aligner.h).
+  YamlSection al = top.section("align");
+  c.align.mode = al.choice("mode", "rectified", {"rectified", "reference"}) == "reference"
+                     ? AlignMode::kReference
+                     : AlignMode::kRectified;
+  c.align.referencePassthroughMaxPx =
+      al.number("reference_passthrough_px", c.align.referencePassthroughMaxPx, 0.0, 1e6);
+  if (al.has("reference_passthrough_px") && c.align.mode != AlignMode::kReference) {
+    al.error("reference_passthrough_px", "only with mode: reference");
+  }
+  al.finish();
+
   YamlSection p = top.section("pipeline");
   c.pipeline.rawFramesPerCamera =
       static_cast<std::size_t>(p.integer("raw_frames_per_camera", 8, 2, 256));
@@ -134,6 +146,8 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
   to.window = static_cast<int>(tr.integer("window", to.window, 1, 101));
   to.hampelK = tr.number("hampel_k", to.hampelK, 0.01, 1000.0);
   to.maxRatePxPerS = tr.number("max_rate_px_per_s", to.maxRatePxPerS, 0.001, 10000.0);
+  to.maxClimbRateMps = tr.number("max_climb_rate_mps", to.maxClimbRateMps, 0.0, 1000.0);
+  to.predictIntervals = tr.number("predict_intervals", to.predictIntervals, 0.0, 10.0);
   to.thresholdPx = tr.number("threshold_px", to.thresholdPx, 0.0, 1000.0);
   to.fitPlane = tr.boolean("fit_plane", to.fitPlane);
   tr.finish();
@@ -169,6 +183,13 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
   c.storage.fsync =
       parseFsyncPolicy(fsync).isOk() ? parseFsyncPolicy(fsync).value() : FsyncPolicy::kIndex;
   c.storage.fsyncIntervalMs = s.integer("fsync_interval_ms", 1000, 0, 3600 * 1000);
+  // raw: the frames as captured, beside the aligned ones (re-alignment later).
+  YamlSection raw = s.section("raw");
+  c.storage.rawEnabled = raw.boolean("enabled", false);
+  const std::string rawFmt = raw.choice("format", fmt, {"pgm", "tiff", "png"});
+  c.storage.rawFormat =
+      parseImageFormat(rawFmt).isOk() ? parseImageFormat(rawFmt).value() : c.storage.format;
+  raw.finish();
   s.finish();
 
   YamlSection h = top.section("health");

@@ -40,6 +40,8 @@ struct DaemonConfig {
   // when absent (test with IsMap()). Its fields are checked by makeGpioTrigger().
   YAML::Node trigger;
   DisparityConfig disparity;
+  // `align:` mode (rectified | reference) and the reference passthrough threshold.
+  RectifyOptions align;
   PipelineOptions pipeline;
   StorageOptions storage;
   std::string socketPath = "/run/alignd/alignd.sock";  // empty: no health socket

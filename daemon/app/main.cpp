@@ -4,8 +4,14 @@
 //   alignd replay --calibration CAL.yml --camera SRC0 --camera SRC1 [...] --out DIR
 //                 [--disparity PX | --altitude M | --disparity auto [--start-disparity PX |
 //                 --altitude M]] [--rate FPS | --fast] [--format pgm|tiff|png]
+//                 [--loop N] [--overflow block|drop_newest] [--inject-write-delay-ms MS]
+//                 [--align-mode rectified|reference [--reference-passthrough-px PX]]
+//                 [--store-raw]
+//   alignd replay --session DIR --out OUT   re-aligns a session recorded with raw frames
 //
-// Exit codes: 0 done, 1 runtime failure, 2 bad usage/config/calibration/input.
+// Exit codes: 0 done, 1 runtime failure, 2 bad usage/config/calibration/input
+// (for --session: no raw frames recorded, a raw file missing, no alignment record;
+// a raw file that does not decode ends the run with 1, naming it).
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <opencv2/core/utility.hpp>
@@ -17,6 +23,7 @@
 #include "daemon/app/daemon_config.h"
 #include "daemon/app/provenance.h"
 #include "daemon/app/run.h"
+#include "daemon/app/session_replay.h"
 #include "daemon/app/version.h"
 #include "daemon/core/clock.h"
 #include "daemon/health/service_log.h"
@@ -74,13 +81,19 @@ int main(int argc, char** argv) {
   double altitude = 0.0, rate = 0.0;
   bool fast = false;
   int previewEvery = 0, pngLevel = 1;
-  replay->add_option("--calibration", calibration, "calibration (OpenCV YAML/XML: M1 D1 M2 D2 R T)")
-      ->required();
+  replay->add_option("--calibration", calibration,
+                     "calibration (OpenCV YAML/XML: M1 D1 M2 D2 R T); required without --session");
   replay->add_option("--extrinsics", extrinsics, "extrinsics file of the two-file form (R T)");
-  replay
-      ->add_option("--camera", cameras,
-                   "a video file or image directory per camera; the first is the reference")
-      ->required();
+  replay->add_option("--camera", cameras,
+                     "a video file or image directory per camera; the first is the reference "
+                     "(required without --session)");
+  std::string sessionDir;
+  bool storeRaw = false;
+  replay->add_option("--session", sessionDir,
+                     "re-align this recorded session from its raw frames, calibration copy and "
+                     "recorded disparities (it must have been recorded with raw frames)");
+  replay->add_flag("--store-raw", storeRaw,
+                   "also store each camera's raw frame (raw/cam<i>/), for re-alignment later");
   replay->add_option("--out", outDir, "output root; a session directory is created under it")
       ->required();
   replay->add_option("--disparity", disparityText,
@@ -115,6 +128,22 @@ int main(int argc, char** argv) {
                       ->check(CLI::PositiveNumber);
   auto* optFast = replay->add_flag("--fast", fast, "as fast as possible");
   optRate->excludes(optFast);
+  int loops = 1;
+  replay->add_option("--loop", loops, "play the recording N times in a row (timestamps run on)")
+      ->check(CLI::Range(1, 1000000));
+  std::string overflow = "block";
+  replay
+      ->add_option(
+          "--overflow", overflow,
+          "full queue or pool: block (default: the replay waits, nothing is lost) or "
+          "drop_newest (as live cameras: counted drops, capture never waits; not with --fast)")
+      ->check(CLI::IsMember({"block", "drop_newest"}));
+  int writeDelayMs = 0;
+  replay
+      ->add_option("--inject-write-delay-ms", writeDelayMs,
+                   "fault injection: the writer sleeps this long before each frame set, "
+                   "standing in for slow storage (default 0)")
+      ->check(CLI::Range(0, 60000));
   replay->add_option("--format", format, "pgm, tiff or png")
       ->check(CLI::IsMember({"pgm", "tiff", "png"}));
   replay->add_option("--png-level", pngLevel, "PNG compression level 0..9")
@@ -127,6 +156,17 @@ int main(int argc, char** argv) {
   std::string remapper = "fast";
   replay->add_option("--remap", remapper, "remap kernel: fast (default) or opencv (cv::remap)")
       ->check(CLI::IsMember({"fast", "opencv"}));
+  std::string alignMode = "rectified";
+  double passthroughPx = RectifyOptions{}.referencePassthroughMaxPx;
+  replay
+      ->add_option("--align-mode", alignMode,
+                   "output geometry: rectified (default) or reference (the reference camera's own)")
+      ->check(CLI::IsMember({"rectified", "reference"}));
+  replay
+      ->add_option("--reference-passthrough-px", passthroughPx,
+                   "with --align-mode reference: pass the reference image through unresampled "
+                   "when undistorting it moves no pixel further than this (default 0.1)")
+      ->check(CLI::NonNegativeNumber);
   std::int64_t minFreeMb = 300;
   std::string fsyncPolicy = "index";
   replay
@@ -146,7 +186,36 @@ int main(int argc, char** argv) {
 
   RunRequest request;
   request.commandLine.assign(argv, argv + argc);
+  if (*replay && !sessionDir.empty()) {
+    if (!calibration.empty() || !extrinsics.empty() || !cameras.empty() || !disparityText.empty() ||
+        *optAltitude || *optStart) {
+      std::fprintf(stderr,
+                   "alignd replay: --session takes the calibration, the cameras and the "
+                   "disparities from the session; --calibration, --extrinsics, --camera, "
+                   "--disparity, --altitude and --start-disparity do not go with it\n");
+      return kExitUsage;
+    }
+    SessionReplayArgs args;
+    args.session = sessionDir;
+    args.out = outDir;
+    args.storeRaw = storeRaw;
+    args.minFreeBytes = static_cast<std::uint64_t>(minFreeMb) << 20;
+    args.fsync = parseFsyncPolicy(fsyncPolicy).value();
+    args.socketPath = socketPath;
+    auto built = sessionReplayRequest(args);
+    if (!built) {
+      std::fprintf(stderr, "alignd replay: %s\n", built.message().c_str());
+      return kExitUsage;
+    }
+    RunRequest r = std::move(built).value();
+    r.commandLine = request.commandLine;
+    return runAlignment(std::move(r));
+  }
   if (*replay) {
+    if (calibration.empty()) {
+      std::fprintf(stderr, "alignd replay: --calibration is required (or --session DIR)\n");
+      return kExitUsage;
+    }
     if (cameras.size() < 2) {
       std::fprintf(stderr, "alignd replay: at least two --camera sources are needed\n");
       return kExitUsage;
@@ -161,6 +230,7 @@ int main(int argc, char** argv) {
       o.fast = fast;
       o.rateFps = rate;
       o.epochRealtimeNs = epoch;
+      o.loops = loops;
       request.sources.push_back(std::make_unique<ReplaySource>(o));
     }
     const bool autoDisparity = disparityText == "auto";
@@ -193,15 +263,28 @@ int main(int argc, char** argv) {
     quality.enabled = !noQuality;
     request.pipeline.quality = quality;
     request.pipeline.tracker = tracker;
-    // A recorded flight loses nothing: the replay waits for the pipeline.
-    request.pipeline.overflow = OverflowPolicy::kBlock;
+    // A recorded flight loses nothing: the replay waits for the pipeline;
+    // `--overflow drop_newest` makes it behave as live cameras (a fast replay would
+    // then end at the first full pool, so that needs a paced one).
+    if (overflow == "drop_newest" && fast) {
+      std::fprintf(stderr,
+                   "alignd replay: --overflow drop_newest needs a paced replay, not --fast\n");
+      return kExitUsage;
+    }
+    request.pipeline.overflow =
+        overflow == "drop_newest" ? OverflowPolicy::kDropNewest : OverflowPolicy::kBlock;
+    request.pipeline.injectWriteDelayMs = writeDelayMs;
     request.pipeline.remapper = remapper;
+    request.align.mode = alignMode == "reference" ? AlignMode::kReference : AlignMode::kRectified;
+    request.align.referencePassthroughMaxPx = passthroughPx;
     request.storage.root = outDir;
     request.storage.format = parseImageFormat(format).value();
     request.storage.pngLevel = pngLevel;
     request.storage.previewEvery = previewEvery;
     request.storage.minFreeBytes = static_cast<std::uint64_t>(minFreeMb) << 20;
     request.storage.fsync = parseFsyncPolicy(fsyncPolicy).value();
+    request.storage.rawEnabled = storeRaw;
+    request.storage.rawFormat = request.storage.format;
     request.socketPath = socketPath;
     return runAlignment(std::move(request));
   }
@@ -254,6 +337,7 @@ int main(int argc, char** argv) {
     return kExitUsage;
   }
   request.disparity = c.disparity;
+  request.align = c.align;
   request.pipeline = c.pipeline;
   request.storage = c.storage;
   if (!outDir.empty()) request.storage.root = outDir;

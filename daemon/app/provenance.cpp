@@ -124,6 +124,7 @@ Status writeProvenance(const fs::path& sessionDir, const ProvenanceInput& input)
     cal.push_back(std::move(c).value());
   }
   j["calibration"] = std::move(cal);
+  if (!input.alignment.is_null()) j["alignment"] = input.alignment;
 
   const fs::path dst = sessionDir / kProvenanceFile;
   const fs::path tmp = sessionDir / (std::string(kProvenanceFile) + ".tmp");

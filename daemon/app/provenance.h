@@ -1,6 +1,7 @@
 #pragma once
 
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -28,13 +29,17 @@ struct ProvenanceInput {
   std::string configFile;                // empty for `alignd replay`
   std::string calibration;               // the calibration file in use
   std::string calibrationExtrinsics;     // the two-file form's second file, or empty
+  // What the aligned bytes depend on besides the calibration and each set's
+  // disparity (index column disparity_exact): the "alignment" object that
+  // `alignd replay --session` re-aligns with (see session_replay.h). Null: none.
+  nlohmann::json alignment;
 };
 
 inline constexpr const char* kProvenanceFile = "provenance.json";
 
 // Writes <sessionDir>/provenance.json (versions, UTC time, host, command line,
 // the config file's path and full text, the calibration's path and a copy
-// under <sessionDir>/calibration/) through a temporary file and a rename, so
+// under <sessionDir>/calibration/, the alignment record) through a temporary file and a rename, so
 // that it is either complete or absent. The error names the file and reason.
 Status writeProvenance(const std::filesystem::path& sessionDir, const ProvenanceInput& input);
 

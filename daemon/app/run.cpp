@@ -8,9 +8,11 @@
 #include <thread>
 
 #include "daemon/align/calibration.h"
+#include "daemon/align/reference_geometry.h"
 #include "daemon/align/rig_aligner.h"
 #include "daemon/app/health_bridge.h"
 #include "daemon/app/provenance.h"
+#include "daemon/app/session_replay.h"
 #include "daemon/core/realtime.h"
 #include "daemon/health/service_log.h"
 #include "daemon/pipeline/pipeline.h"
@@ -88,6 +90,15 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
         static_cast<unsigned long long>(cam.droppedQueueFull),
         static_cast<unsigned long long>(cam.notOk), cam.source.c_str());
   }
+  // Where frames and sets were dropped between the stages (overflow policy).
+  for (const auto& q : s.queues) {
+    std::printf("queue %s: %llu pushed, %llu dropped (full), high water %zu of %zu\n",
+                q.name.c_str(), static_cast<unsigned long long>(q.counters.pushed),
+                static_cast<unsigned long long>(q.counters.dropped), q.counters.highWater,
+                q.counters.capacity);
+  }
+  std::printf("align: %llu set(s) dropped (no free aligned buffer)\n",
+              static_cast<unsigned long long>(s.setsDroppedNoAlignedBuffer));
   std::printf("disparity: %.3f px (%s; %.1f m above flat ground)\n", s.disparityPx,
               toString(s.disparitySource), aligner.altitudeForDisparity(s.disparityPx));
   std::printf("align time per set: mean %.2f ms, p50 %.2f ms, p99 %.2f ms\n", s.alignTime.meanMs,
@@ -139,10 +150,15 @@ int runAlignment(RunRequest request) {
                   calibration->source, calibration->cameraCount(), cameras);
     return kExitUsage;
   }
-  auto aligner = RigAligner::create(calibration.value());
+  auto aligner = RigAligner::create(calibration.value(), request.align);
   if (!aligner) {
     spdlog::error("calibration '{}': {}", calibration->source, aligner.message());
     return kExitUsage;
+  }
+  if (const ReferenceGeometry* g = aligner->referenceGeometry()) {
+    spdlog::info("align mode reference: reference lens moves pixels by up to {:.3f} px, {}",
+                 g->referenceDistortionPx(),
+                 g->referencePassthrough() ? "passed through" : "undistorted (one remap)");
   }
 
   // Before any source opens: Aravis starts its own threads in open(), and a
@@ -215,7 +231,8 @@ int runAlignment(RunRequest request) {
   }
   // How this recording was made, next to it (and next to every later session).
   const ProvenanceInput prov{request.commandLine, request.configFile, request.calibration,
-                             request.calibrationExtrinsics};
+                             request.calibrationExtrinsics,
+                             alignmentRecord(request, aligner.value())};
   pipeline.onSessionOpened([prov](const std::string& dir) {
     if (Status s = writeProvenance(dir, prov); !s) spdlog::error("{}", s.message());
   });

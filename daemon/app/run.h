@@ -24,6 +24,7 @@ struct RunRequest {
   std::unique_ptr<RigTrigger> trigger;
   std::vector<std::unique_ptr<FrameSource>> sources;  // created, not yet opened
   DisparityConfig disparity;
+  RectifyOptions align;  // output geometry (config `align:`, --align-mode)
   PipelineOptions pipeline;
   StorageOptions storage;
   std::string socketPath;  // empty: no health socket

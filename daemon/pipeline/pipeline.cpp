@@ -149,6 +149,11 @@ Status Pipeline::start() {
   if (options_.trackDisparity) {
     if (Status s = validateTrackerOptions(options_.tracker); !s) return s;
   }
+  if (!options_.recordedSets.empty() && options_.trackDisparity) {
+    return Status::error(
+        "pipeline: recorded disparities and disparity tracking exclude each other");
+  }
+  recordedMaps_.reserve(kRecordedMapCache);
 
   std::int64_t period = 0;
   for (const auto& s : sources_) period = std::max(period, s->framePeriodNs());
@@ -163,7 +168,11 @@ Status Pipeline::start() {
   // Allocate (and pre-fault) everything the frame path uses, once.
   const cv::Size outSize = aligner_.outputSize();
   for (int c = 0; c < cameras_; ++c) {
-    rawPools_.push_back(std::make_unique<FramePool>(options_.rawFramesPerCamera, rawSize, type));
+    // storage.raw: each aligned set keeps its raw frames until written, so the
+    // capture side keeps its own rawFramesPerCamera on top of those.
+    const std::size_t rawFrames =
+        options_.rawFramesPerCamera + (storageOptions_.rawEnabled ? options_.alignedSets : 0);
+    rawPools_.push_back(std::make_unique<FramePool>(rawFrames, rawSize, type));
     alignedPools_.push_back(std::make_unique<FramePool>(options_.alignedSets, outSize, type));
     captureQueues_.push_back(
         std::make_unique<SpscQueue<Frame*>>(options_.queueDepth, options_.overflow, &pairingWake_));
@@ -184,8 +193,10 @@ Status Pipeline::start() {
       meters_.push_back(std::move(meter).value());
     }
     if (options_.trackDisparity) {
-      auto tracker = DisparityTracker::create(options_.tracker, outSize, type,
-                                              aligner_.shiftPerPixel(c), maps_->disparityPx);
+      TrackerOptions trackerOptions = options_.tracker;
+      trackerOptions.focalBaselinePxM = aligner_.disparityForAltitude(1.0);  // f·B: rate limit
+      auto tracker = DisparityTracker::create(trackerOptions, outSize, type,
+                                              aligner_.alignedShiftPerPixel(c), maps_->disparityPx);
       if (!tracker) return Status::error("tracker: " + tracker.message());
       trackers_.push_back(std::move(tracker).value());
     }
@@ -329,6 +340,10 @@ void Pipeline::alignLoop() {
       if (!retired_.compare_exchange_strong(expected, old)) delete old;  // rare: builder behind
       builderCv_.notify_one();
     }
+    if (!options_.recordedSets.empty() && !useRecordedSet(raw)) {
+      for (int c = 0; c < raw.cameras; ++c) sinks_[c]->release(raw.frames[c]);
+      continue;
+    }
     // One aligned buffer per camera; all or nothing.
     bool ok = true;
     for (int c = 0; c < raw.cameras; ++c) {
@@ -356,7 +371,10 @@ void Pipeline::alignLoop() {
       out[c]->info = raw.frames[c]->info;
     }
     const std::int64_t t1 = monotonicNs();
-    for (int c = 0; c < raw.cameras; ++c) sinks_[c]->release(raw.frames[c]);
+    const bool keepRaw = storageOptions_.rawEnabled;
+    if (!keepRaw) {
+      for (int c = 0; c < raw.cameras; ++c) sinks_[c]->release(raw.frames[c]);
+    }
 
     FrameSet aligned = raw;
     for (int c = 0; c < raw.cameras; ++c) aligned.frames[c] = out[c];
@@ -367,10 +385,11 @@ void Pipeline::alignLoop() {
     alignTime_.add(t1 - t0);
     setsAligned_.fetch_add(1, std::memory_order_relaxed);
     const AlignedSet item{aligned, maps_->validOverlap, std::numeric_limits<double>::quiet_NaN(),
-                          false};
+                          false, keepRaw ? raw : FrameSet{}};
     if (qualityQueue_->push(item) != SpscQueue<AlignedSet>::PushResult::kPushed) {
       setsNotStored_.fetch_add(1, std::memory_order_relaxed);
       releaseAligned(aligned);
+      releaseRaw(item.raw);
     }
   }
   alignDone_.store(true, std::memory_order_release);
@@ -401,6 +420,7 @@ void Pipeline::qualityLoop() {
     if (writeQueue_->push(item) != SpscQueue<AlignedSet>::PushResult::kPushed) {
       setsNotStored_.fetch_add(1, std::memory_order_relaxed);
       releaseAligned(set);
+      releaseRaw(item.raw);
     }
   }
   qualityDone_.store(true, std::memory_order_release);
@@ -485,6 +505,64 @@ void Pipeline::releaseAligned(const FrameSet& set) {
   alignedFreed_.notify();
 }
 
+void Pipeline::releaseRaw(const FrameSet& raw) {
+  for (int c = 0; c < raw.cameras; ++c) sinks_[c]->release(raw.frames[c]);
+}
+
+void Pipeline::failRun(const std::string& reason) {
+  {
+    std::lock_guard lock(endMutex_);
+    outcome_.sourceError = true;
+    if (!outcome_.message.empty()) outcome_.message += "; ";
+    outcome_.message += reason;
+  }
+  spdlog::error("{}", reason);
+  stop();
+}
+
+bool Pipeline::useRecordedSet(FrameSet& raw) {
+  const std::uint64_t k = raw.frames[0]->info.sequence;
+  for (int c = 1; c < raw.cameras; ++c) {
+    if (raw.frames[c]->info.sequence != k) {
+      failRun("re-alignment: frame " + std::to_string(k) + " of camera 0 was paired with frame " +
+              std::to_string(raw.frames[c]->info.sequence) + " of camera " + std::to_string(c) +
+              "; the recorded sets are rows of the same number");
+      return false;
+    }
+  }
+  if (k >= options_.recordedSets.size()) {
+    failRun("re-alignment: frame " + std::to_string(k) + " has no recorded set (" +
+            std::to_string(options_.recordedSets.size()) + " recorded)");
+    return false;
+  }
+  const PipelineOptions::RecordedSet& r = options_.recordedSets[k];
+  raw.seq = r.seq;
+  disparitySource_.store(static_cast<int>(r.source), std::memory_order_relaxed);
+  if (maps_->disparityPx == r.disparityPx) return true;
+  std::unique_ptr<MapSet> next;
+  for (auto& cached : recordedMaps_) {
+    if (cached->disparityPx == r.disparityPx) {
+      next = std::move(cached);
+      cached = std::move(maps_);
+      break;
+    }
+  }
+  if (!next) {
+    next = aligner_.buildMaps(r.disparityPx);
+    if (!next || !prepareMaps(*next)) {
+      failRun("re-alignment: cannot build maps for the recorded disparity " +
+              std::to_string(r.disparityPx) + " px of set " + std::to_string(r.seq));
+      return false;
+    }
+    if (recordedMaps_.size() == kRecordedMapCache) recordedMaps_.erase(recordedMaps_.begin());
+    recordedMaps_.push_back(std::move(maps_));
+  }
+  maps_ = std::move(next);
+  disparityPx_.store(maps_->disparityPx, std::memory_order_relaxed);
+  mapSwaps_.fetch_add(1, std::memory_order_relaxed);
+  return true;
+}
+
 void Pipeline::writerLoop() {
   pthread_setname_np(pthread_self(), "alignd-writer");
   applyRealtime(ThreadRole::kWriter);
@@ -518,11 +596,16 @@ void Pipeline::writerLoop() {
     if (paused_.load(std::memory_order_relaxed)) {
       setsNotStored_.fetch_add(1, std::memory_order_relaxed);
       releaseAligned(set);
+      releaseRaw(item.raw);
       continue;
     }
+    if (options_.injectWriteDelayMs > 0) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(options_.injectWriteDelayMs));
+    }
     const StorageCounters before = session_->counters();
-    Status s = std::isnan(item.ssim) ? session_->write(set)
-                                     : session_->write(set, item.ssim, item.flagged);
+    const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
+    Status s = std::isnan(item.ssim) ? session_->write(set, std::nullopt, false, raw)
+                                     : session_->write(set, item.ssim, item.flagged, raw);
     const StorageCounters& after = session_->counters();
     // Deltas: the writer's counters start again with each session.
     bytesWritten_.fetch_add(after.bytesWritten - before.bytesWritten, std::memory_order_relaxed);
@@ -548,6 +631,7 @@ void Pipeline::writerLoop() {
       lastStorageError_ = s.message();
     }
     releaseAligned(set);
+    releaseRaw(item.raw);
   }
   Status s = session_->close();
   if (!s) spdlog::error("storage: closing the session: {}", s.message());

@@ -55,6 +55,22 @@ struct PipelineOptions {
   // valid overlap (the minimum over the cameras), on the quality thread; written
   // to the index and summarised for health. quality.enabled = false: none.
   QualityOptions quality;
+  // Re-alignment of a recorded session (`alignd replay --session`): one entry per
+  // set, in the order the sources deliver them (set k is frame k of every
+  // source). Set k keeps the recorded seq and is aligned with maps for exactly
+  // the recorded disparity, built on the align thread when first needed and
+  // cached by value (an offline run: no camera to stall). Empty: live disparity
+  // handling. Excludes trackDisparity.
+  struct RecordedSet {
+    std::uint64_t seq = 0;
+    double disparityPx = 0.0;
+    DisparitySource source = DisparitySource::kFixed;
+  };
+  std::vector<RecordedSet> recordedSets;
+  // Fault injection (`alignd replay --inject-write-delay-ms`): the writer
+  // thread sleeps this long before each set, standing in for a slow storage
+  // device in the overload tests. 0 (always in service): none.
+  int injectWriteDelayMs = 0;
 };
 
 // Why a run ended.
@@ -196,6 +212,13 @@ class Pipeline {
   void mapBuilderLoop();
   void onSourceEnded(int camera, const std::string& reason, bool error);
   void releaseAligned(const FrameSet& set);
+  // The raw frames an aligned set keeps for storage.raw (none when raw.cameras == 0).
+  void releaseRaw(const FrameSet& raw);
+  // recordedSets: gives `raw` its recorded seq and maps_ its recorded disparity;
+  // false (the run is failed) when the set does not match the recording.
+  bool useRecordedSet(FrameSet& raw);
+  // Ends the run with an error (outcome sourceError) from a stage thread.
+  void failRun(const std::string& reason);
   // Quality and tracking on the quality thread, on one aligned set.
   void measureQuality(const FrameSet& aligned, const cv::Rect& overlap, double* ssim,
                       bool* flagged);
@@ -222,6 +245,7 @@ class Pipeline {
     cv::Rect overlap;   // the valid overlap of the maps that made it
     double ssim = 0.0;  // NaN: not measured
     bool flagged = false;
+    FrameSet raw;  // storage.raw: the frames it was aligned from, kept until written
   };
   std::unique_ptr<SpscQueue<AlignedSet>> qualityQueue_;
   std::unique_ptr<SpscQueue<AlignedSet>> writeQueue_;
@@ -240,6 +264,9 @@ class Pipeline {
   std::atomic<int> disparitySource_{0};
   std::atomic<int> pendingSource_{0};  // source of the map in the mailbox
   std::atomic<std::uint64_t> mapSwaps_{0};
+  // recordedSets: maps of earlier disparities (align thread only).
+  static constexpr std::size_t kRecordedMapCache = 4;
+  std::vector<std::unique_ptr<MapSet>> recordedMaps_;
 
   // Map-builder requests (control path, not the frame path: a mutex is fine).
   std::mutex builderMutex_;

@@ -371,14 +371,17 @@ struct PlacedFile {
 struct SessionWriter::Impl {
   StorageOptions options;
   const char* ext = "pgm";
+  const char* rawExt = "pgm";
   int dirFd = -1;
   std::array<int, kMaxCameras> camFd{};
+  int rawDirFd = -1;                        // raw/ (rawEnabled)
+  std::array<int, kMaxCameras> rawCamFd{};  // raw/cam<i>/
   int previewFd = -1;
   int indexFd = -1;
   off_t indexSize = 0;     // bytes of complete rows: a failed append is cut back to it
   bool indexTorn = false;  // a cut-back failed: retry it before the next append
   bool previewWritten = false;
-  std::array<PlacedFile, kMaxCameras> placed{};
+  std::array<PlacedFile, 2 * kMaxCameras> placed{};  // aligned and raw files
   int placedCount = 0;
   std::uint64_t setBytes = 0;  // bytes of the set being written
 
@@ -398,11 +401,18 @@ struct SessionWriter::Impl {
   std::vector<uchar> previewEncoded;
   std::vector<char> row;
 
-  Impl() { camFd.fill(-1); }
+  Impl() {
+    camFd.fill(-1);
+    rawCamFd.fill(-1);
+  }
   ~Impl() {
     for (int fd : camFd) {
       if (fd >= 0) ::close(fd);
     }
+    for (int fd : rawCamFd) {
+      if (fd >= 0) ::close(fd);
+    }
+    if (rawDirFd >= 0) ::close(rawDirFd);
     if (previewFd >= 0) ::close(previewFd);
     if (indexFd >= 0) ::close(indexFd);
     if (dirFd >= 0) ::close(dirFd);
@@ -462,6 +472,76 @@ struct SessionWriter::Impl {
     writtenSinceCheck += onDisk(bytes);
     return 0;
   }
+
+  // Encodes `img` (8/16-bit mono) in `format` into the preallocated buffers and
+  // places it as dirFd0/finalName (remembered for rollback). 0 or the errno;
+  // *encodeFailed tells an encoder failure (EIO) from an I/O one.
+  int writeImage(const cv::Mat& img, ImageFormat format, int dirFd0, const char* finalName,
+                 bool* encodeFailed, std::uint64_t& syncs) {
+    *encodeFailed = false;
+    char tmpName[256];  // sized so GCC can prove no truncation
+    std::snprintf(tmpName, sizeof tmpName, ".%s.tmp", finalName);
+    const void* parts[2] = {};
+    std::size_t sizes[2] = {};
+    int nParts = 0;
+    char pgmHeader[48];
+    const bool wide = img.depth() == CV_16U;
+    const std::size_t dataBytes = img.total() * img.elemSize();
+    switch (format) {
+      case ImageFormat::kPgm: {
+        const int h = std::snprintf(pgmHeader, sizeof pgmHeader, "P5\n%d %d\n%d\n", img.cols,
+                                    img.rows, wide ? 65535 : 255);
+        parts[0] = pgmHeader;
+        sizes[0] = static_cast<std::size_t>(h);
+        if (!wide && img.isContinuous()) {
+          parts[1] = img.data;  // straight from the frame memory
+        } else {
+          // PGM stores 16-bit samples big-endian (most significant byte first).
+          if (staging.size() < dataBytes) staging.resize(dataBytes);
+          std::uint8_t* out = staging.data();
+          const std::size_t rowBytes = static_cast<std::size_t>(img.cols) * img.elemSize();
+          for (int y = 0; y < img.rows; ++y, out += rowBytes) {
+            if (wide) {
+              const auto* src = img.ptr<std::uint16_t>(y);
+              for (int x = 0; x < img.cols; ++x) {
+                out[2 * x] = static_cast<std::uint8_t>(src[x] >> 8);
+                out[2 * x + 1] = static_cast<std::uint8_t>(src[x] & 0xFF);
+              }
+            } else {
+              std::memcpy(out, img.ptr(y), rowBytes);
+            }
+          }
+          parts[1] = staging.data();
+        }
+        sizes[1] = dataBytes;
+        nParts = 2;
+        break;
+      }
+      case ImageFormat::kTiff: {
+        const std::size_t n =
+            encodeTiff(img, options.tiffCodec, options.tiffLevel, tiffBuffer, staging);
+        if (n == 0) {
+          *encodeFailed = true;
+          return EIO;
+        }
+        parts[0] = tiffBuffer.data();
+        sizes[0] = n;
+        nParts = 1;
+        break;
+      }
+      case ImageFormat::kPng: {
+        if (!cv::imencode(".png", img, encoded, {cv::IMWRITE_PNG_COMPRESSION, options.pngLevel})) {
+          *encodeFailed = true;
+          return EIO;
+        }
+        parts[0] = encoded.data();
+        sizes[0] = encoded.size();
+        nParts = 1;
+        break;
+      }
+    }
+    return placeFile(dirFd0, finalName, tmpName, parts, sizes, nParts, true, syncs);
+  }
 };
 
 Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions& options) {
@@ -473,7 +553,9 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
     return Status::error("storage: png_level must be 0..9, not " +
                          std::to_string(options.pngLevel));
   }
-  if (options.format == ImageFormat::kTiff && options.tiffCodec != TiffCodec::kNone) {
+  const bool anyTiff = options.format == ImageFormat::kTiff ||
+                       (options.rawEnabled && options.rawFormat == ImageFormat::kTiff);
+  if (anyTiff && options.tiffCodec != TiffCodec::kNone) {
     const int maxLevel = options.tiffCodec == TiffCodec::kDeflate ? 9 : 19;
     if (options.tiffLevel < 1 || options.tiffLevel > maxLevel) {
       return Status::error("storage: tiff_level must be 1.." + std::to_string(maxLevel) + " for " +
@@ -531,6 +613,7 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   Impl& im = *w->impl_;
   im.options = options;
   im.ext = extensionOf(options.format);
+  im.rawExt = extensionOf(options.rawFormat);
 
   auto fail = [&](const fs::path& p, int err) {
     return Status::error("storage: cannot create '" + p.string() + "': " + errnoText(err));
@@ -551,6 +634,15 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
       return fail(dir / name, err);
     }
   }
+  if (options.rawEnabled) {
+    if (int err = makeSubdir("raw", im.rawDirFd); err != 0) return fail(dir / "raw", err);
+    for (int i = 0; i < options.cameras; ++i) {
+      const std::string name = "raw/cam" + std::to_string(i);
+      if (int err = makeSubdir(name, im.rawCamFd[static_cast<std::size_t>(i)]); err != 0) {
+        return fail(dir / name, err);
+      }
+    }
+  }
   if (options.previewEvery > 0) {
     if (int err = makeSubdir("previews", im.previewFd); err != 0) {
       return fail(dir / "previews", err);
@@ -562,6 +654,10 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   header += ",disparity_px,disparity_source,align_ms,ssim";
   if (options.ssimScale > 0) header += ",ssim_scale,quality_flag";
   for (int i = 0; i < options.cameras; ++i) header += ",file_cam" + std::to_string(i);
+  if (options.rawEnabled) {
+    header += ",disparity_exact";
+    for (int i = 0; i < options.cameras; ++i) header += ",raw_cam" + std::to_string(i);
+  }
   header += '\n';
   im.indexFd =
       ::openat(im.dirFd, "index.csv", O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC, 0644);
@@ -580,6 +676,7 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   if (options.fsync != FsyncPolicy::kNone) {
     int err = 0;
     if (::fdatasync(im.indexFd) != 0 || ::fsync(im.dirFd) != 0) err = errno;
+    if (err == 0 && im.rawDirFd >= 0 && ::fsync(im.rawDirFd) != 0) err = errno;
     const int rootFd = ::open(options.root.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
     if (err == 0 && (rootFd < 0 || ::fsync(rootFd) != 0)) err = errno;
     if (rootFd >= 0) ::close(rootFd);
@@ -591,7 +688,9 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   }
 
   // Room for the longest row: seq and timestamps (20 digits each), numbers, names.
-  im.row.resize(static_cast<std::size_t>(128 + options.cameras * (24 + 48) + 64 + 16));
+  // With raw frames: the exact disparity (at most 24 characters) and a name per camera.
+  im.row.resize(static_cast<std::size_t>(128 + options.cameras * (24 + 48) + 64 + 16 +
+                                         (options.rawEnabled ? 32 + options.cameras * 48 : 0)));
   im.encoded.reserve(4u << 20);
   const std::int64_t now = monotonicNs();
   im.lastCommitNs = now;
@@ -683,7 +782,8 @@ Status SessionWriter::fail(const FrameSet& set, int err, std::string what) {
   return Status::error(lastError_);
 }
 
-Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, bool lowQuality) {
+Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, bool lowQuality,
+                            const FrameSet* raw) {
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
   if (state_ == StorageState::kClosed) {
@@ -695,20 +795,27 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
         set, EINVAL,
         std::to_string(set.cameras) + " cameras, the session has " + std::to_string(opt.cameras));
   }
-  std::uint64_t rawBytes = 0;
-  for (int i = 0; i < opt.cameras; ++i) {
-    const Frame* f = set.frames[static_cast<std::size_t>(i)];
-    if (f == nullptr || f->image.empty() ||
-        (f->image.type() != CV_8UC1 && f->image.type() != CV_16UC1)) {
-      return fail(set, EINVAL,
-                  "camera " + std::to_string(i) + ": no image, or not 8-bit or 16-bit mono");
+  if (opt.rawEnabled && (raw == nullptr || raw->cameras != opt.cameras)) {
+    return fail(set, EINVAL, "storage.raw is enabled but the set comes without its raw frames");
+  }
+  std::uint64_t pixelBytes = 0;
+  for (int pass = 0; pass < (opt.rawEnabled ? 2 : 1); ++pass) {
+    const FrameSet& s = pass == 0 ? set : *raw;
+    for (int i = 0; i < opt.cameras; ++i) {
+      const Frame* f = s.frames[static_cast<std::size_t>(i)];
+      if (f == nullptr || f->image.empty() ||
+          (f->image.type() != CV_8UC1 && f->image.type() != CV_16UC1)) {
+        return fail(set, EINVAL,
+                    std::string(pass == 0 ? "" : "raw frame of ") + "camera " + std::to_string(i) +
+                        ": no image, or not 8-bit or 16-bit mono");
+      }
+      pixelBytes += onDisk(f->image.total() * f->image.elemSize());
     }
-    rawBytes += onDisk(f->image.total() * f->image.elemSize());
   }
 
   // Space: measured at most every freeCheckIntervalMs, estimated in between.
   const std::int64_t now = monotonicNs();
-  const std::uint64_t setEstimate = std::max(im.largestSetBytes, rawBytes);
+  const std::uint64_t setEstimate = std::max(im.largestSetBytes, pixelBytes);
   refreshFreeSpace(now, false);
   if (state_ == StorageState::kFull) {
     if (im.freeEstimate() < opt.minFreeBytes + 2 * setEstimate) {
@@ -738,74 +845,39 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
   im.setBytes = 0;
 
   char names[kMaxCameras][24];
+  char rawNames[kMaxCameras][24];
   for (int i = 0; i < opt.cameras; ++i) {
-    const cv::Mat& img = set.frames[static_cast<std::size_t>(i)]->image;
-    char tmpName[256];  // sized so GCC can prove no truncation
     std::snprintf(names[i], sizeof names[i], "%06llu.%s", seq, im.ext);
-    std::snprintf(tmpName, sizeof tmpName, ".%s.tmp", names[i]);
-    auto where = [&] {
-      return "'" + (dir_ / ("cam" + std::to_string(i)) / names[i]).string() + "'";
-    };
-
-    const void* parts[2] = {};
-    std::size_t sizes[2] = {};
-    int nParts = 0;
-    char pgmHeader[48];
-    const bool wide = img.depth() == CV_16U;
-    const std::size_t dataBytes = img.total() * img.elemSize();
-    switch (opt.format) {
-      case ImageFormat::kPgm: {
-        const int h = std::snprintf(pgmHeader, sizeof pgmHeader, "P5\n%d %d\n%d\n", img.cols,
-                                    img.rows, wide ? 65535 : 255);
-        parts[0] = pgmHeader;
-        sizes[0] = static_cast<std::size_t>(h);
-        if (!wide && img.isContinuous()) {
-          parts[1] = img.data;  // straight from the frame memory
-        } else {
-          // PGM stores 16-bit samples big-endian (most significant byte first).
-          if (im.staging.size() < dataBytes) im.staging.resize(dataBytes);
-          std::uint8_t* out = im.staging.data();
-          const std::size_t rowBytes = static_cast<std::size_t>(img.cols) * img.elemSize();
-          for (int y = 0; y < img.rows; ++y, out += rowBytes) {
-            if (wide) {
-              const auto* src = img.ptr<std::uint16_t>(y);
-              for (int x = 0; x < img.cols; ++x) {
-                out[2 * x] = static_cast<std::uint8_t>(src[x] >> 8);
-                out[2 * x + 1] = static_cast<std::uint8_t>(src[x] & 0xFF);
-              }
-            } else {
-              std::memcpy(out, img.ptr(y), rowBytes);
-            }
-          }
-          parts[1] = im.staging.data();
+    std::snprintf(rawNames[i], sizeof rawNames[i], "%06llu.%s", seq, im.rawExt);
+  }
+  // The raw frames first, then the aligned ones: a set whose aligned files are
+  // all in place has its raw frames too.
+  for (int pass = opt.rawEnabled ? 1 : 0; pass >= 0; --pass) {
+    const bool isRaw = pass == 1;
+    const FrameSet& s = isRaw ? *raw : set;
+    for (int i = 0; i < opt.cameras; ++i) {
+      const char* name = isRaw ? rawNames[i] : names[i];
+      auto where = [&] {
+        return "'" +
+               (dir_ / (isRaw ? "raw" : "") / ("cam" + std::to_string(i)) / name)
+                   .lexically_normal()
+                   .string() +
+               "'";
+      };
+      bool encodeFailed = false;
+      const int fd = (isRaw ? im.rawCamFd : im.camFd)[static_cast<std::size_t>(i)];
+      if (int err = im.writeImage(s.frames[static_cast<std::size_t>(i)]->image,
+                                  isRaw ? opt.rawFormat : opt.format, fd, name, &encodeFailed,
+                                  counters_.syncs);
+          err != 0) {
+        if (encodeFailed) {
+          const ImageFormat f = isRaw ? opt.rawFormat : opt.format;
+          return fail(set, err,
+                      std::string("cannot encode ") + (f == ImageFormat::kPng ? "PNG " : "TIFF ") +
+                          where());
         }
-        sizes[1] = dataBytes;
-        nParts = 2;
-        break;
+        return fail(set, err, "cannot write " + where());
       }
-      case ImageFormat::kTiff: {
-        const std::size_t n =
-            encodeTiff(img, opt.tiffCodec, opt.tiffLevel, im.tiffBuffer, im.staging);
-        if (n == 0) return fail(set, EIO, "cannot encode TIFF " + where());
-        parts[0] = im.tiffBuffer.data();
-        sizes[0] = n;
-        nParts = 1;
-        break;
-      }
-      case ImageFormat::kPng: {
-        if (!cv::imencode(".png", img, im.encoded, {cv::IMWRITE_PNG_COMPRESSION, opt.pngLevel})) {
-          return fail(set, EIO, "cannot encode PNG " + where());
-        }
-        parts[0] = im.encoded.data();
-        sizes[0] = im.encoded.size();
-        nParts = 1;
-        break;
-      }
-    }
-    if (int err = im.placeFile(im.camFd[static_cast<std::size_t>(i)], names[i], tmpName, parts,
-                               sizes, nParts, true, counters_.syncs);
-        err != 0) {
-      return fail(set, err, "cannot write " + where());
     }
   }
 
@@ -817,6 +889,13 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
         const int err = errno;
         return fail(set, err,
                     "cannot sync '" + (dir_ / ("cam" + std::to_string(i))).string() + "'");
+      }
+      if (!opt.rawEnabled) continue;
+      ++counters_.syncs;
+      if (::fsync(im.rawCamFd[static_cast<std::size_t>(i)]) != 0) {
+        const int err = errno;
+        return fail(set, err,
+                    "cannot sync '" + (dir_ / "raw" / ("cam" + std::to_string(i))).string() + "'");
       }
     }
   }
@@ -846,6 +925,15 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
     std::snprintf(rel, sizeof rel, "cam%d/%s", i, names[i]);
     fits = fits && appendChar(p, end, ',') && appendText(p, end, rel);
   }
+  if (opt.rawEnabled) {
+    // Shortest text that reads back (from_chars/strtod) to the identical double.
+    fits = fits && appendChar(p, end, ',') && appendNumber(p, end, set.disparityPx);
+    for (int i = 0; i < opt.cameras; ++i) {
+      char rel[256];
+      std::snprintf(rel, sizeof rel, "raw/cam%d/%s", i, rawNames[i]);
+      fits = fits && appendChar(p, end, ',') && appendText(p, end, rel);
+    }
+  }
   fits = fits && appendChar(p, end, '\n');
   if (!fits) return fail(set, EOVERFLOW, "index row too long");
   auto indexPath = [&] { return "'" + (dir_ / "index.csv").string() + "'"; };
@@ -870,7 +958,7 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
   im.placedCount = 0;  // the set is stored: nothing to roll back from here on
 
   ++counters_.setsWritten;
-  counters_.filesWritten += static_cast<std::uint64_t>(opt.cameras);
+  counters_.filesWritten += static_cast<std::uint64_t>(opt.cameras * (opt.rawEnabled ? 2 : 1));
   if (state_ == StorageState::kError) state_ = StorageState::kWriting;
 
   // Durability of the row (the set stays stored if this fails: its files and row
@@ -985,7 +1073,7 @@ Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
 
   const auto header = split(lines[0]);
   int seqCol = -1, dispCol = -1, srcCol = -1, alignCol = -1, ssimCol = -1, scaleCol = -1,
-      flagCol = -1;
+      flagCol = -1, exactCol = -1;
   std::vector<int> tCols, fileCols;
   for (int cam = 0;; ++cam) {
     const std::string t = "t_cam" + std::to_string(cam) + "_ns";
@@ -1011,6 +1099,20 @@ Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
     if (header[k] == "ssim") ssimCol = static_cast<int>(k);
     if (header[k] == "ssim_scale") scaleCol = static_cast<int>(k);
     if (header[k] == "quality_flag") flagCol = static_cast<int>(k);
+    if (header[k] == "disparity_exact") exactCol = static_cast<int>(k);
+  }
+  // Raw frames (storage.raw): one column per camera, or none.
+  std::vector<int> rawCols;
+  for (std::size_t cam = 0; cam < tCols.size(); ++cam) {
+    const std::string r = "raw_cam" + std::to_string(cam);
+    for (std::size_t k = 0; k < header.size(); ++k) {
+      if (header[k] == r) rawCols.push_back(static_cast<int>(k));
+    }
+    if (rawCols.size() != cam + 1) break;
+  }
+  if (!rawCols.empty() && rawCols.size() != tCols.size()) {
+    return Status::error(where + " line 1: no column 'raw_cam" + std::to_string(rawCols.size()) +
+                         "' (the raw frame columns are one per camera or none)");
   }
   for (auto [col, name] :
        {std::pair{seqCol, "seq"}, std::pair{dispCol, "disparity_px"},
@@ -1074,6 +1176,18 @@ Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
     }
     row.disparitySource = std::string(f[static_cast<std::size_t>(srcCol)]);
     for (int c : fileCols) row.files.emplace_back(f[static_cast<std::size_t>(c)]);
+    if (exactCol >= 0) {
+      double v = 0.0;
+      if (!parse(exactCol, v)) return bad(exactCol);
+      row.disparityExact = v;
+    }
+    for (int c : rawCols) {
+      if (f[static_cast<std::size_t>(c)].empty()) {
+        return Status::error(at + ": field '" + std::string(header[static_cast<std::size_t>(c)]) +
+                             "' is empty");
+      }
+      row.rawFiles.emplace_back(f[static_cast<std::size_t>(c)]);
+    }
     rows.push_back(std::move(row));
   }
   return rows;

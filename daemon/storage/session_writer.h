@@ -82,6 +82,15 @@ struct StorageOptions {
   // at 1/ssimScale of full resolution) and quality_flag ("low" for a set whose
   // score fell below the quality threshold; it is stored all the same).
   int ssimScale = 0;
+  // storage.raw: each camera's frame as captured (before alignment) is stored
+  // beside the aligned one as raw/cam<i>/<seq>.<ext> in rawFormat (the same
+  // compression options), with the same temporary-name + rename and fsync
+  // policy, before the index row; the index then gets the columns
+  // disparity_exact (the disparity of the maps, the shortest text that reads back
+  // to the identical double) and raw_cam<i>. What `alignd replay --session`
+  // re-aligns from.
+  bool rawEnabled = false;
+  ImageFormat rawFormat = ImageFormat::kPgm;
 };
 
 // The writer's state machine: open() -> kWriting; a set that fails for lack of
@@ -95,7 +104,7 @@ const char* toString(StorageState state);  // "writing" | "storage_full" | "erro
 struct StorageCounters {
   std::uint64_t setsWritten = 0;
   std::uint64_t setsNotStored = 0;  // sets given to write() and not stored, any reason
-  std::uint64_t filesWritten = 0;   // frame files (previews not included)
+  std::uint64_t filesWritten = 0;   // frame files, aligned and raw (previews not included)
   std::uint64_t bytesWritten = 0;   // frame files, previews and index rows
   std::uint64_t writeErrors = 0;    // failed operations (a set or a preview lost to each)
   std::uint64_t fullEvents = 0;     // transitions into kFull
@@ -109,13 +118,13 @@ struct StorageCounters {
 // cam<i>/<seq>.<ext> per camera and index.csv with one row per frame set:
 //   seq,t_cam0_ns,...,disparity_px,disparity_source,align_ms,ssim,file_cam0,...
 // (ssim empty when not computed; with ssimScale > 0 the columns
-// ssim_scale,quality_flag follow ssim). A file appears under its final name only when
-// complete (written to a temporary name beginning with '.' and ending in ".tmp",
-// then renamed); an index row is appended only after all its files are in
-// place, as one write() of a whole line (a failed append is cut back), so the
-// index only ever names files that exist. A set that fails leaves none of its
-// files under a final name. Previews are not named by the index; a failed
-// preview costs the preview only.
+// ssim_scale,quality_flag follow ssim; with rawEnabled the columns
+// disparity_exact,raw_cam0,... follow the file columns). A file appears under its final name only
+// when complete (written to a temporary name beginning with '.' and ending in ".tmp", then
+// renamed); an index row is appended only after all its files are in place, as one write() of a
+// whole line (a failed append is cut back), so the index only ever names files that exist. A set
+// that fails leaves none of its files under a final name. Previews are not named by the index; a
+// failed preview costs the preview only.
 //
 // Thread safety: not thread-safe; one thread (the writer stage) calls everything.
 // Ownership: write() borrows the set's frames for the duration of the call.
@@ -128,12 +137,13 @@ class SessionWriter {
   SessionWriter& operator=(const SessionWriter&) = delete;
 
   // Writes one aligned set (images from set.frames[0..cameras)) with its quality
-  // score, if one was computed (lowQuality: flagged in the index). On error
+  // score, if one was computed (lowQuality: flagged in the index), and, with
+  // rawEnabled, the frames it was aligned from (raw->frames, required then). On error
   // nothing of the set stays under a final name, no row is written, the set is counted as not
   // stored, and the returned error names the path and the errno. In kFull the call touches nothing
   // on disk (except a due free-space check) and returns an error.
   Status write(const FrameSet& set, std::optional<double> ssim = std::nullopt,
-               bool lowQuality = false);
+               bool lowQuality = false, const FrameSet* raw = nullptr);
   // Makes the session durable (syncfs) and closes the index. Also done by the
   // destructor.
   Status close();
@@ -158,8 +168,9 @@ class SessionWriter {
 
 // Reads index.csv back (for tools and tests). A torn last line (no newline, or
 // fewer columns than the header) is ignored; a malformed line elsewhere is an
-// error naming the line and the field. The ssim, ssim_scale and quality_flag
-// columns are optional.
+// error naming the line and the field. The ssim, ssim_scale, quality_flag,
+// disparity_exact and raw_cam<i> columns are optional (raw_cam<i>: one per
+// camera or none).
 struct IndexRow {
   std::uint64_t seq = 0;
   std::vector<std::int64_t> timestampsNs;
@@ -170,6 +181,8 @@ struct IndexRow {
   std::optional<int> ssimScale;  // column ssim_scale
   bool lowQuality = false;       // column quality_flag == "low"
   std::vector<std::string> files;
+  std::optional<double> disparityExact;  // column disparity_exact (bit-exact)
+  std::vector<std::string> rawFiles;     // columns raw_cam<i>; empty without them
 };
 Result<std::vector<IndexRow>> readIndex(const std::filesystem::path& indexCsv);
 

@@ -1,4 +1,5 @@
 #include "drivers/replay/replay_source.h"
+
 #include "daemon/core/realtime.h"
 
 #include <fcntl.h>
@@ -229,6 +230,9 @@ Status ReplaySource::open() {
     return Status::error(im.label + ": rate_fps must be >= 0, not " +
                          std::to_string(options_.rateFps));
   }
+  if (options_.loops < 1) {
+    return Status::error(im.label + ": loops must be >= 1, not " + std::to_string(options_.loops));
+  }
   const fs::path path(options_.path);
   std::error_code ec;
   const auto st = fs::status(path, ec);
@@ -239,7 +243,14 @@ Status ReplaySource::open() {
   double videoFps = 0.0;
   fs::path defaultCsv;
   std::string firstName;
-  if (fs::is_directory(st)) {
+  if (!options_.files.empty()) {
+    // Given in play order (e.g. the raw frames an index names).
+    im.isVideo = false;
+    im.files.assign(options_.files.begin(), options_.files.end());
+    frameCount_ = static_cast<std::int64_t>(im.files.size());
+    firstName = im.files[0].string();
+    im.decoded = cv::imread(firstName, cv::IMREAD_UNCHANGED);
+  } else if (fs::is_directory(st)) {
     im.isVideo = false;
     for (fs::directory_iterator it(path, ec), end; !ec && it != end; it.increment(ec)) {
       if (it->is_regular_file(ec) && isImageFile(it->path())) im.files.push_back(it->path());
@@ -293,7 +304,14 @@ Status ReplaySource::open() {
 
   // Timestamps: an explicit file must exist; the default one is optional.
   fs::path csv;
-  if (!options_.timestampsPath.empty()) {
+  if (!options_.timestamps.empty()) {
+    if (static_cast<std::int64_t>(options_.timestamps.size()) != frameCount_) {
+      return Status::error(im.label + ": " + std::to_string(options_.timestamps.size()) +
+                           " timestamps given for " + std::to_string(frameCount_) + " frames");
+    }
+    im.timestamps = options_.timestamps;
+    im.timestampsFile = "(given)";
+  } else if (!options_.timestampsPath.empty()) {
     csv = options_.timestampsPath;
     if (!fs::exists(csv, ec)) {
       return Status::error(im.label + ": timestamps file '" + csv.string() + "' does not exist");
@@ -392,15 +410,30 @@ void ReplaySource::run(FrameSink* sink) {
     sink->endOfStream(reason, error);
   };
   const std::string ofCount = frameCount_ >= 0 ? " of " + std::to_string(frameCount_) : "";
+  // Looping (options_.loops): i counts frames over every pass, k within the
+  // current pass; each pass's recorded timestamps are shifted past the last one.
+  int pass = 0;
+  std::int64_t k = 0;
+  std::int64_t loopOffsetNs = 0;
+  std::int64_t lastRecordedTs = 0;
+  auto nextPass = [&] {
+    ++pass;
+    k = 0;
+    if (!im.timestamps.empty()) loopOffsetNs += lastRecordedTs - im.timestamps[0] + periodNs_;
+  };
+  auto ended = [&](std::int64_t frames) {
+    return im.label + ": end of recording after " + std::to_string(frames) + " frames" +
+           (options_.loops > 1 ? " (" + std::to_string(options_.loops) + " loops)" : "");
+  };
 
-  for (std::int64_t i = 0;; ++i) {
+  for (std::int64_t i = 0;; ++i, ++k) {
     if (stopRequested_.load(std::memory_order_acquire)) return;
 
-    // 1. Read and decode frame i ahead of its delivery time. The file name is
+    // 1. Read and decode frame k ahead of its delivery time. The file name is
     // only formatted for a message (a string per frame would allocate).
     auto fileName = [&] {
-      return im.isVideo ? "frame " + std::to_string(i)
-                        : im.files[static_cast<std::size_t>(i)].string();
+      return im.isVideo ? "frame " + std::to_string(k)
+                        : im.files[static_cast<std::size_t>(k)].string();
     };
     bool haveFrame = false;
     if (im.isVideo) {
@@ -410,28 +443,43 @@ void ReplaySource::run(FrameSink* sink) {
       } else {
         haveFrame = im.capture.read(im.decoded) && !im.decoded.empty();
       }
+      if (!haveFrame && k > 0 && (frameCount_ < 0 || k >= frameCount_) &&
+          pass + 1 < options_.loops) {
+        nextPass();  // play the video again from its first frame
+        haveFrame = im.capture.open(options_.path, cv::CAP_FFMPEG) && im.capture.read(im.decoded) &&
+                    !im.decoded.empty();
+        if (!haveFrame) {
+          endWith(
+              im.label + ": cannot read its first frame again for loop " + std::to_string(pass + 1),
+              true);
+          return;
+        }
+      }
       if (!haveFrame) {
-        if (frameCount_ < 0 || i >= frameCount_) {
-          endWith(im.label + ": end of recording after " + std::to_string(i) + " frames", false);
+        if (frameCount_ < 0 || k >= frameCount_) {
+          endWith(ended(i), false);
         } else {
-          endWith(im.label + ": frame " + std::to_string(i) + ofCount +
+          endWith(im.label + ": frame " + std::to_string(k) + ofCount +
                       " unreadable (truncated video?)",
                   true);
         }
         return;
       }
     } else {
-      if (i >= frameCount_) {
-        endWith(im.label + ": end of recording after " + std::to_string(i) + " frames", false);
-        return;
+      if (k >= frameCount_) {
+        if (pass + 1 >= options_.loops) {
+          endWith(ended(i), false);
+          return;
+        }
+        nextPass();
       }
       // Frame 0: decoded by open(). A PGM is read into the same buffer.
-      const fs::path& file = im.files[static_cast<std::size_t>(i)];
+      const fs::path& file = im.files[static_cast<std::size_t>(k)];
       if (i > 0 && !readPgmInto(file, im.decoded)) {
         im.decoded = cv::imread(file.string(), cv::IMREAD_UNCHANGED);
       }
       if (im.decoded.empty()) {
-        endWith(im.label + ": frame " + std::to_string(i) + ofCount + " unreadable: '" +
+        endWith(im.label + ": frame " + std::to_string(k) + ofCount + " unreadable: '" +
                     fileName() + "' is missing, not an image or corrupt",
                 true);
         return;
@@ -440,7 +488,7 @@ void ReplaySource::run(FrameSink* sink) {
     const int ch = im.decoded.channels();
     if (im.decoded.size() != size_ || CV_MAKETYPE(im.decoded.depth(), 1) != type_ ||
         (ch != 1 && ch != 3 && ch != 4)) {
-      endWith(im.label + ": frame " + std::to_string(i) + " ('" + fileName() + "') is " +
+      endWith(im.label + ": frame " + std::to_string(k) + " ('" + fileName() + "') is " +
                   std::to_string(im.decoded.cols) + "x" + std::to_string(im.decoded.rows) + " " +
                   depthName(im.decoded.depth()) + "x" + std::to_string(ch) +
                   ", unlike the first frame (" + std::to_string(size_.width) + "x" +
@@ -450,13 +498,14 @@ void ReplaySource::run(FrameSink* sink) {
     }
     std::int64_t timestamp = 0;
     if (!im.timestamps.empty()) {
-      if (static_cast<std::size_t>(i) >= im.timestamps.size()) {
+      if (static_cast<std::size_t>(k) >= im.timestamps.size()) {
         endWith("timestamps '" + im.timestampsFile.string() + "': no row for frame " +
-                    std::to_string(i) + " of '" + options_.path + "'",
+                    std::to_string(k) + " of '" + options_.path + "'",
                 true);
         return;
       }
-      timestamp = im.timestamps[static_cast<std::size_t>(i)];
+      lastRecordedTs = im.timestamps[static_cast<std::size_t>(k)];
+      timestamp = lastRecordedTs + loopOffsetNs;
     } else {
       timestamp = im.epochNs + i * periodNs_;
     }

@@ -25,11 +25,23 @@ struct ReplayOptions {
   // `timestamp_ns` (UTC nanoseconds), one row per frame. Empty: looks for
   // `<dir>/timestamps.csv` or `<video>.csv` beside the recording.
   std::string timestampsPath;
+  // Explicit image files in play order (e.g. the raw frames a session's index
+  // names); when not empty they replace listing `path`, which then only names
+  // the recording in messages.
+  std::vector<std::string> files;
+  // Per-frame timestamps (UTC ns, one per frame, non-decreasing); when not empty
+  // they replace timestampsPath and the default CSV.
+  std::vector<std::int64_t> timestamps;
   // Pace: 0 = the recorded rate (timestamps, else the video's frame rate,
   // else 5 FPS); > 0 = this many frames per second.
   double rateFps = 0.0;
   // As fast as the pipeline takes frames (no pacing, no drops: the sink blocks).
   bool fast = false;
+  // Plays the recording this many times in a row (>= 1), e.g. for a soak run
+  // longer than the recording. Timestamps stay monotonic: loop k adds
+  // k * (recorded span + one period) to the recorded ones; sequence numbers
+  // run on across loops.
+  int loops = 1;
   // Timestamp of frame 0 when the recording has none (UTC ns); frames follow at
   // the nominal period. 0 = the time of open(). Give every camera of a rig the
   // same value so that their timestamps compare.

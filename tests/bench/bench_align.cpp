@@ -3,7 +3,9 @@
 // separate cv::warpAffine shift), alignd's fused path (one fixed-point remap
 // per camera, shift folded into the map) through cv::remap and through the
 // fast kernel, single remaps at 8 and 16 bit, a memcpy of the same bytes as
-// the floor, fresh (first-touch) against pre-faulted output buffers, and map
+// the floor, fresh (first-touch) against pre-faulted output buffers, the
+// reference-geometry mode (one remap per pair, or two with an undistorted
+// reference) through both kernels, and map
 // building, disparity estimation (DisparityTracker) and quality scoring
 // (SsimMeter). Outputs are pre-sized unless the name says "Fresh".
 #include <sys/mman.h>
@@ -38,6 +40,11 @@ struct Rig {
   cv::Matx23d shift;             // the published path's separate shift of camera 1
   cv::Mat src8[2], src16[2];
   std::unique_ptr<FastRemapper> fast8[2], fast16[2];
+  // Reference-geometry mode: [0] the reference passed through (its lens kept,
+  // one remap per pair), [1] the reference undistorted (the simulator's lens
+  // moves pixels by ~2 px: two remaps per pair); [k][kernel] with kernel 0
+  // cv::remap and 1 the fast kernel behind FusedRectifyMap::apply.
+  std::unique_ptr<MapSet> reference[2][2];
 };
 
 const Rig& rig(cv::Size size) {
@@ -66,6 +73,23 @@ const Rig& rig(cv::Size size) {
   }
   const cv::Vec2d s = r->aligner->shiftPerPixel(1) * kBenchDisparityPx;
   r->shift = cv::Matx23d(1, 0, s[0], 0, 1, s[1]);
+  for (int k = 0; k < 2; ++k) {
+    RectifyOptions o;
+    o.mode = AlignMode::kReference;
+    o.referencePassthroughMaxPx = k == 0 ? 1e6 : 0.0;
+    auto ref = RigAligner::create(benchRig(size), o);
+    if (!ref) {
+      std::fprintf(stderr, "bench rig (reference mode): %s\n", ref.message().c_str());
+      std::abort();
+    }
+    for (int kernel = 0; kernel < 2; ++kernel) {
+      auto maps = ref->buildMaps(kBenchDisparityPx);
+      for (auto& m : maps->maps) {
+        if (!m.useRemapper(kernel == 0 ? "opencv" : "fast", CV_8UC1)) std::abort();
+      }
+      r->reference[k][kernel] = std::move(maps);
+    }
+  }
   slot = std::move(r);
   return *slot;
 }
@@ -157,8 +181,30 @@ void BM_PairFusedFast(benchmark::State& state) {
   setCounters(state, threads, 2.0 * r.size.area());
 }
 
-// Reference-geometry mode (one remap per pair): its benchmark goes here when
-// daemon/align offers the mode.
+// Reference-geometry mode (daemon/align/reference_geometry.h) through
+// FusedRectifyMap::apply, as the frame path runs it. variant 0: the reference
+// passed through (a copy) and one remap of camera 1; variant 1: the reference
+// undistorted too (two remaps). kernel 0: cv::remap, 1: the fast kernel.
+void BM_PairReference(benchmark::State& state, int variant, int kernel) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  const MapSet& maps = *r.reference[variant][kernel];
+  cv::Mat out[2] = {cv::Mat(r.size, CV_8UC1), cv::Mat(r.size, CV_8UC1)};
+  for (auto _ : state) {
+    for (int c = 0; c < 2; ++c) {
+      if (!maps.maps[static_cast<std::size_t>(c)].apply(r.src8[c], out[c])) {
+        state.SkipWithError("apply failed");
+      }
+    }
+    benchmark::DoNotOptimize(out[1].data);
+  }
+  setCounters(state, threads, 2.0 * r.size.area());
+  state.counters["remaps"] = maps.maps[0].isPassthrough() ? 1 : 2;
+}
+BENCHMARK_CAPTURE(BM_PairReference, passthrough_cv, 0, 0)->Apply(sizesAndThreads);
+BENCHMARK_CAPTURE(BM_PairReference, passthrough_fast, 0, 1)->Apply(sizesAndThreads);
+BENCHMARK_CAPTURE(BM_PairReference, undistort_cv, 1, 0)->Apply(sizesAndThreads);
+BENCHMARK_CAPTURE(BM_PairReference, undistort_fast, 1, 1)->Apply(sizesAndThreads);
 
 // ---- one image -------------------------------------------------------------
 
@@ -276,6 +322,25 @@ void BM_BuildFusedMaps(benchmark::State& state) {
   state.counters["threads"] = threads;
 }
 
+// Reference-geometry maps for both cameras (ReferenceGeometry::buildMaps:
+// a projection per pixel, the fixed-point conversion, the valid rectangle).
+void BM_BuildReferenceMaps(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  RectifyOptions o;
+  o.mode = AlignMode::kReference;
+  o.referencePassthroughMaxPx = 1e6;
+  auto ref = RigAligner::create(r.aligner->calibration(), o);
+  double d = kBenchDisparityPx;
+  for (auto _ : state) {
+    auto maps = ref->buildMaps(d);
+    if (!maps) state.SkipWithError("buildMaps failed");
+    benchmark::DoNotOptimize(maps.get());
+    d += 0.01;
+  }
+  state.counters["threads"] = threads;
+}
+
 // The fast kernel's plans for both cameras, from fused maps already built.
 void BM_BuildFastPlans(benchmark::State& state) {
   const Rig& r = rig(sizeOf(state));
@@ -314,6 +379,7 @@ BENCHMARK(BM_PairFusedOpenCv)->Apply(sizesAndThreads);
 BENCHMARK(BM_PairFusedOpenCvFresh)->Apply(sizesAndThreads);
 BENCHMARK(BM_PairFusedFast)->Apply(sizesAndThreads);
 BENCHMARK(BM_BuildFusedMaps)->Apply(sizesAndThreads);
+BENCHMARK(BM_BuildReferenceMaps)->Apply(sizesAndThreads);
 BENCHMARK(BM_BuildFastPlans)->Apply(sizesAndThreads);
 BENCHMARK(BM_BuildPublishedMaps)->Apply(sizesAndThreads);
 

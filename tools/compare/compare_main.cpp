@@ -14,15 +14,25 @@
 // output pixels, the distance in camera 1's image between the point the
 // method pairs with camera 0's pixel and the point the ground really
 // projects to (mean and 95th percentile). Ground is the plane of the
-// ground truth; tree pixels count as ground (use flat flights for EPE).
+// ground truth: the error is that of the ground under trees too (a tree's
+// own pixels are not scored as tree, so SSIM, not EPE, shows them).
 //
-// Writes <out>/pairs.csv, <out>/summary.csv, <out>/ssim_boxplot.png and
+// A flight is one continuous sequence (the tracker runs across it) or, with
+// --independent-pairs, a set of unrelated pairs (the tracker acquires each
+// pair on its own: it measures at the start disparity, rebuilds, and repeats
+// until the estimate settles). An optional <data>/groups.csv (frame,group)
+// names a group per frame (e.g. "80m-flat"); the tables are then also given
+// per group.
+//
+// Writes <out>/pairs.csv, <out>/summary.csv, <out>/summary.md (the tables in
+// Markdown), <out>/ssim_boxplot.png and
 // false-colour overlays of each method's worst pair (by EPE).
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -60,6 +70,7 @@ double msSince(Clock::time_point t0) {
 
 struct PairResult {
   int frame = 0;
+  std::string group;
   double timeMs = 0.0;
   double ssimWhole = 0.0;
   double ssimOverlap = 0.0;
@@ -260,6 +271,8 @@ int main(int argc, char** argv) {
   int lkFeatures = 1000;
   int eccLevels = 3;
   bool skipEcc = false;
+  bool independentPairs = false;
+  double startDisparity = std::nan("");
   app.add_option("--data", dataDir, "flight directory written by alignd-simulate")->required();
   app.add_option("--out", outDir, "directory for the tables, plot and overlays")->required();
   app.add_option(
@@ -269,6 +282,10 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(10, 100000));
   app.add_option("--ecc-levels", eccLevels, "pyramid levels for ECC")->check(CLI::Range(1, 6));
   app.add_flag("--skip-ecc", skipEcc, "leave out the (slow) ECC method");
+  app.add_flag("--independent-pairs", independentPairs,
+               "the frames are unrelated pairs: the tracker acquires each one afresh");
+  app.add_option("--start-disparity", startDisparity,
+                 "disparity the tracked method starts from (default: --fixed-disparity)");
   CLI11_PARSE(app, argc, argv);
 
   const fs::path data(dataDir), out(outDir);
@@ -286,6 +303,24 @@ int main(int argc, char** argv) {
   const cv::Size size = aligner->outputSize();
   const GroundTruthProjector gt(rig.value());
   if (!std::isfinite(fixedDisparity)) fixedDisparity = truth->front().trueDisparityPx;
+  if (!std::isfinite(startDisparity)) startDisparity = fixedDisparity;
+  std::map<int, std::string> groups;
+  if (const fs::path gp = data / "groups.csv"; fs::exists(gp)) {
+    std::ifstream in(gp);
+    std::string line;
+    int lineNo = 0;
+    while (std::getline(in, line)) {
+      ++lineNo;
+      if (lineNo == 1 || line.empty()) continue;  // header frame,group
+      const auto comma = line.find(',');
+      char* end = nullptr;
+      const long f = std::strtol(line.c_str(), &end, 10);
+      if (comma == std::string::npos || end != line.c_str() + comma || comma + 1 >= line.size()) {
+        return fail(gp.string() + ":" + std::to_string(lineNo) + ": expected frame,group");
+      }
+      groups[static_cast<int>(f)] = line.substr(comma + 1);
+    }
+  }
 
   std::vector<std::string> methods = {"published", "fixed", "altitude", "tracked", "lk"};
   if (!skipEcc) methods.push_back("ecc");
@@ -297,11 +332,12 @@ int main(int argc, char** argv) {
   const FloatMaps fixedFloat = floatMaps(aligner.value(), fixedDisparity);
   FloatMaps published = floatMaps(aligner.value(), 0.0);
   std::unique_ptr<MapSet> altitudeMaps;
-  std::unique_ptr<MapSet> trackedMaps = aligner->buildMaps(fixedDisparity);
+  std::unique_ptr<MapSet> trackedMaps = aligner->buildMaps(startDisparity);
   TrackerOptions topt;
   topt.everyNFrames = 1;
+  topt.focalBaselinePxM = aligner->disparityForAltitude(1.0);
   Result<DisparityTracker> tracker =
-      DisparityTracker::create(topt, size, CV_8UC1, aligner->shiftPerPixel(1), fixedDisparity);
+      DisparityTracker::create(topt, size, CV_8UC1, aligner->shiftPerPixel(1), startDisparity);
   if (!tracker) return fail(tracker.message());
   double trackerMs = 0.0;
   int trackerRuns = 0, rebuilds = 0;
@@ -319,6 +355,7 @@ int main(int argc, char** argv) {
     auto record = [&](const std::string& method, PairResult r, const cv::Mat& a, const cv::Mat& b,
                       cv::Rect overlap) {
       r.frame = row.frame;
+      if (auto g = groups.find(row.frame); g != groups.end()) r.group = g->second;
       r.ssimWhole = ssim(a, b);
       r.ssimOverlap = overlap.area() > 0 ? ssim(a(overlap), b(overlap)) : std::nan("");
       auto& w = worst[method];
@@ -361,8 +398,25 @@ int main(int argc, char** argv) {
       altitudeMaps = aligner->buildMaps(altD);
     }
     fused("altitude", *altitudeMaps);
+    if (independentPairs) {
+      // Acquisition on this pair alone: measure at the start disparity,
+      // rebuild at the estimate, measure again, until it moves < 0.05 px.
+      trackedMaps = aligner->buildMaps(startDisparity);
+      for (int pass = 0; pass < 5; ++pass) {
+        trackedMaps->maps[0].apply(raw0, out0);
+        trackedMaps->maps[1].apply(raw1, out1);
+        const auto t0 = Clock::now();
+        const DisparityMeasurement m =
+            tracker->measure(out0, out1, trackedMaps->validOverlap, trackedMaps->disparityPx);
+        trackerMs += msSince(t0);
+        ++trackerRuns;
+        if (!m.valid || std::abs(m.residualPx) < 0.05) break;
+        trackedMaps = aligner->buildMaps(m.disparityPx);  // off the timed path
+        ++rebuilds;
+      }
+    }
     fused("tracked", *trackedMaps);
-    {
+    if (!independentPairs) {
       // The tracker sees the tracked method's aligned pair (out0/out1 hold it).
       const auto t0 = Clock::now();
       const DisparityTracker::Update u = tracker->update(out0, out1, trackedMaps->validOverlap,
@@ -440,36 +494,72 @@ int main(int argc, char** argv) {
   std::printf("\n");
 
   std::ofstream pairs(out / "pairs.csv");
-  pairs << "method,frame,time_ms,ssim_whole,ssim_overlap,epe_mean_px,epe_p95_px,disparity_px\n";
+  pairs << "method,frame,group,time_ms,ssim_whole,ssim_overlap,epe_mean_px,epe_p95_px,"
+           "disparity_px\n";
   for (const std::string& m : methods) {
     for (const PairResult& r : results[m]) {
-      pairs << m << ',' << r.frame << ',' << r.timeMs << ',' << r.ssimWhole << ',' << r.ssimOverlap
-            << ',' << r.epeMean << ',' << r.epeP95 << ',' << r.disparity << '\n';
+      pairs << m << ',' << r.frame << ',' << r.group << ',' << r.timeMs << ',' << r.ssimWhole << ','
+            << r.ssimOverlap << ',' << r.epeMean << ',' << r.epeP95 << ',' << r.disparity << '\n';
     }
   }
+  // Tables: every method over all pairs ("all"), then per group.
+  std::vector<std::string> groupNames = {"all"};
+  for (const auto& [frame, g] : groups) {
+    if (std::find(groupNames.begin(), groupNames.end(), g) == groupNames.end()) {
+      groupNames.push_back(g);
+    }
+  }
+  const std::vector<std::string> quantities = {"time_ms", "ssim_whole", "ssim_overlap",
+                                               "epe_mean_px", "epe_p95_px"};
   std::ofstream summary(out / "summary.csv");
-  summary << "method,quantity,min,max,mean,median,sd\n";
+  std::ofstream markdown(out / "summary.md");
+  summary << "group,method,quantity,n,min,max,mean,median,sd\n";
   std::printf("%-10s %-14s %10s %10s %10s %10s %10s\n", "method", "quantity", "min", "max", "mean",
               "median", "sd");
   std::vector<std::vector<double>> boxes;
+  for (const std::string& g : groupNames) {
+    // quantity -> method -> stats, for the markdown tables.
+    std::map<std::string, std::map<std::string, std::pair<Stats, std::size_t>>> table;
+    for (const std::string& m : methods) {
+      std::map<std::string, std::vector<double>> q;
+      for (const PairResult& r : results[m]) {
+        if (g != "all" && r.group != g) continue;
+        q["time_ms"].push_back(r.timeMs);
+        q["ssim_whole"].push_back(r.ssimWhole);
+        q["ssim_overlap"].push_back(r.ssimOverlap);
+        q["epe_mean_px"].push_back(r.epeMean);
+        q["epe_p95_px"].push_back(r.epeP95);
+      }
+      if (g == "all") boxes.push_back(q["ssim_overlap"]);
+      for (const std::string& name : quantities) {
+        const Stats st = stats(q[name]);
+        table[name][m] = {st, q[name].size()};
+        if (g == "all") {
+          std::printf("%-10s %-14s %10.4f %10.4f %10.4f %10.4f %10.4f\n", m.c_str(), name.c_str(),
+                      st.min, st.max, st.mean, st.median, st.sd);
+        }
+        summary << g << ',' << m << ',' << name << ',' << q[name].size() << ',' << st.min << ','
+                << st.max << ',' << st.mean << ',' << st.median << ',' << st.sd << '\n';
+      }
+    }
+    for (const std::string& name : quantities) {
+      markdown
+          << "\n"
+          << name << " (" << g << ", " << table[name][methods.front()].second
+          << " pairs)\n\n| method | min | max | mean | median | sd |\n| --- | ---: | ---: | ---: "
+             "| ---: | ---: |\n";
+      const int digits = name == "time_ms" ? 2 : (name.rfind("ssim", 0) == 0 ? 4 : 3);
+      for (const std::string& m : methods) {
+        const Stats& st = table[name][m].first;
+        char line[256];
+        std::snprintf(line, sizeof line, "| %s | %.*f | %.*f | %.*f | %.*f | %.*f |\n", m.c_str(),
+                      digits, st.min, digits, st.max, digits, st.mean, digits, st.median, digits,
+                      st.sd);
+        markdown << line;
+      }
+    }
+  }
   for (const std::string& m : methods) {
-    std::map<std::string, std::vector<double>> q;
-    for (const PairResult& r : results[m]) {
-      q["time_ms"].push_back(r.timeMs);
-      q["ssim_whole"].push_back(r.ssimWhole);
-      q["ssim_overlap"].push_back(r.ssimOverlap);
-      q["epe_mean_px"].push_back(r.epeMean);
-      q["epe_p95_px"].push_back(r.epeP95);
-    }
-    boxes.push_back(q["ssim_overlap"]);
-    for (const char* name :
-         {"time_ms", "ssim_whole", "ssim_overlap", "epe_mean_px", "epe_p95_px"}) {
-      const Stats s = stats(q[name]);
-      std::printf("%-10s %-14s %10.4f %10.4f %10.4f %10.4f %10.4f\n", m.c_str(), name, s.min, s.max,
-                  s.mean, s.median, s.sd);
-      summary << m << ',' << name << ',' << s.min << ',' << s.max << ',' << s.mean << ','
-              << s.median << ',' << s.sd << '\n';
-    }
     if (!worst[m].second.empty()) {
       cv::imwrite((out / ("worst_" + m + ".png")).string(), worst[m].second);
     }
@@ -479,8 +569,9 @@ int main(int argc, char** argv) {
               trackerRuns, trackerRuns ? trackerMs / trackerRuns : 0.0, rebuilds);
   pairs.close();
   summary.close();
-  if (!pairs || !summary) return fail(out.string() + ": writing the tables failed");
-  std::printf("wrote %s/{pairs.csv,summary.csv,ssim_boxplot.png,worst_*.png}\n",
+  markdown.close();
+  if (!pairs || !summary || !markdown) return fail(out.string() + ": writing the tables failed");
+  std::printf("wrote %s/{pairs.csv,summary.csv,summary.md,ssim_boxplot.png,worst_*.png}\n",
               out.string().c_str());
   return 0;
 }

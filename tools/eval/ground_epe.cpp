@@ -6,6 +6,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "daemon/align/reference_geometry.h"
 #include "tools/simulate/ray_caster.h"
 
 namespace alignd::eval {
@@ -15,6 +16,7 @@ namespace {
 // The raw source position a fused map samples at output pixel (x, y): the
 // integer part plus the 1/32 px fraction cv::remap's table interpolates with.
 cv::Point2d sourceAt(const FusedRectifyMap& map, int x, int y) {
+  if (map.isPassthrough()) return {static_cast<double>(x), static_cast<double>(y)};
   constexpr int kTab = cv::INTER_TAB_SIZE;
   const cv::Vec2s ixy = map.xy().at<cv::Vec2s>(y, x);
   const std::uint16_t f = map.fraction().at<std::uint16_t>(y, x);
@@ -75,10 +77,16 @@ EpeStats groundEndPointError(const RigCalibration& truth, const RigAligner& used
 
   std::vector<float> local;
   local.reserve(pixels.size());
+  std::vector<cv::Point3d> ground0, groundi;  // reference geometry: projected below
   for (std::size_t k = 0; k < pixels.size(); ++k) {
     cv::Vec3d x0, xi;
     if (!sim::intersectPlane(centre0, rays0[k], plane.normal, plane.distance, &x0) ||
         !sim::intersectPlane(centrei, raysi[k], plane.normal, plane.distance, &xi)) {
+      continue;
+    }
+    if (used.referenceGeometry() != nullptr) {
+      ground0.emplace_back(x0[0], x0[1], x0[2]);
+      groundi.emplace_back(xi[0], xi[1], xi[2]);
       continue;
     }
     const cv::Vec3d p0 = project * x0;
@@ -86,6 +94,15 @@ EpeStats groundEndPointError(const RigCalibration& truth, const RigAligner& used
     const double dx = p0[0] / p0[2] - pi[0] / pi[2];
     const double dy = p0[1] / p0[2] - pi[1] / pi[2];
     local.push_back(static_cast<float>(std::hypot(dx, dy)));
+  }
+  if (const ReferenceGeometry* g = used.referenceGeometry()) {
+    // The output frame is the reference camera's own (its lens when passed
+    // through, its pinhole K_0 when undistorted): measure in its pixels.
+    const std::vector<cv::Point2d> p0 = g->projectToOutput(ground0);
+    const std::vector<cv::Point2d> pi = g->projectToOutput(groundi);
+    for (std::size_t k = 0; k < p0.size(); ++k) {
+      local.push_back(static_cast<float>(cv::norm(p0[k] - pi[k])));
+    }
   }
   if (errors != nullptr) errors->insert(errors->end(), local.begin(), local.end());
   return summarise(std::move(local));

@@ -30,9 +30,11 @@ EpeStats summarise(std::vector<float> errors);
 //   its raw image at si (the fixed-point positions cv::remap interpolates at).
 //   The true rig (`truth`, through the simulator's ray-caster model: its
 //   intrinsics, distortion and pose) says which ground points X0 and Xi
-//   those raw positions see. Both are projected through the reference's
-//   rectified pinhole camera of `used`; the distance between the two
-//   projections is the end-point error at p.
+//   those raw positions see. Both are projected into the output frame of
+//   `used`: the reference's rectified pinhole camera (rectified mode), or the
+//   reference camera itself (reference-geometry mode: through its lens when
+//   its image is passed through, else its pinhole K_0); the distance between
+//   the two projections is the end-point error at p.
 //
 // `maps` must come from `used` (the calibration the aligner ran with, which
 // may differ from the truth). Pixels whose source lies outside a raw image or

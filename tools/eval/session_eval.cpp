@@ -148,7 +148,9 @@ Result<SessionEvaluation> evaluateSession(const EvalOptions& options) {
     return Status::error("calibration '" + usedCal->source +
                          "': image size differs from the truth's");
   }
-  Result<RigAligner> aligner = RigAligner::create(usedCal.value(), RectifyOptions{options.alpha});
+  Result<RigAligner> aligner = RigAligner::create(
+      usedCal.value(),
+      RectifyOptions{options.alpha, options.alignMode, options.referencePassthroughPx});
   if (!aligner) return aligner.status();
 
   const fs::path truthCsv = options.truth / "ground_truth.csv";

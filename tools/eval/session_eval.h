@@ -20,7 +20,11 @@ struct EvalOptions {
   // The calibration alignd aligned with; empty = <truth>/calibration.yml.
   std::filesystem::path calibration;
   double alpha = 0.0;  // the rectification alpha alignd used (its default is 0)
-  int step = 4;        // end-point error on every step-th pixel in x and y
+  // The output geometry alignd used (`align.mode`, --align-mode) and its
+  // reference passthrough threshold: the maps and the EPE's frame follow it.
+  AlignMode alignMode = AlignMode::kRectified;
+  double referencePassthroughPx = RectifyOptions{}.referencePassthroughMaxPx;
+  int step = 4;  // end-point error on every step-th pixel in x and y
 };
 
 // One aligned frame set against the ground truth, per non-reference camera i

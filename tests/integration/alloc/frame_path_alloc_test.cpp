@@ -258,6 +258,7 @@ struct Param {
   bool quality;  // per-set SSIM (PipelineOptions::quality)
   bool tracker;  // disparity tracking (PipelineOptions::trackDisparity)
   const char* name;
+  bool raw = false;  // storage.raw: the raw frames kept until written and stored too
 };
 
 class FramePathAllocation : public ::testing::TestWithParam<Param> {};
@@ -319,6 +320,8 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
   storage.tiffCodec = GetParam().codec;
   storage.minFreeBytes = 0;
   storage.fsync = FsyncPolicy::kIndex;
+  storage.rawEnabled = GetParam().raw;
+  storage.rawFormat = GetParam().format;
 
   auto maps = aligner->buildMaps(aligner->disparityForAltitude(kAltitudeM));
   Pipeline pipeline(options, std::move(sources), aligner.value(), std::move(maps),
@@ -351,6 +354,15 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
 
   EXPECT_FALSE(outcome.sourceError) << outcome.message;
   EXPECT_EQ(s.setsWritten, static_cast<std::uint64_t>(kSets));
+  if (GetParam().raw) {
+    // Every set's raw frames were stored too (read back by the raw test of tests/unit/app).
+    for (const char* cam : {"raw/cam0", "raw/cam1"}) {
+      const fs::path d = fs::path(s.sessionDir) / cam;
+      ASSERT_TRUE(fs::is_directory(d)) << d;
+      const auto n = std::distance(fs::directory_iterator(d), fs::directory_iterator());
+      EXPECT_EQ(n, kSets) << d;
+    }
+  }
   ASSERT_GE(opened, kWarmupSets);
   ASSERT_GE(closed, kWarmupSets + kWindowSets);
   ASSERT_LT(closed, static_cast<std::uint64_t>(kSets)) << "the window reached the end of the run";
@@ -369,20 +381,22 @@ std::string nameOf(const ::testing::TestParamInfo<Param>& p) {
   return p.param.name;
 }
 
-// The frame path as the daemon runs it without the optional per-set analysis:
-// replay (PGM), pairing, the fast remap, writing PGM or uncompressed TIFF.
+// The frame path as the daemon runs it: replay (PGM), pairing, the fast
+// remap, writing PGM or uncompressed TIFF, with raw frames, and with the
+// per-set SSIM (the default).
 INSTANTIATE_TEST_SUITE_P(
     Writers, FramePathAllocation,
     ::testing::Values(Param{ImageFormat::kPgm, TiffCodec::kNone, false, false, "pgm"},
-                      Param{ImageFormat::kTiff, TiffCodec::kNone, false, false, "tiff"}),
+                      Param{ImageFormat::kTiff, TiffCodec::kNone, false, false, "tiff"},
+                      Param{ImageFormat::kPgm, TiffCodec::kNone, false, false, "pgm_raw", true},
+                      Param{ImageFormat::kPgm, TiffCodec::kNone, true, false, "pgm_quality"}),
     nameOf);
 
-// Known to allocate per set (inside OpenCV's GaussianBlur/resize/pyrDown and
+// Known to allocate per set (the tracker inside OpenCV's pyrDown and DFTs;
 // libtiff/libzstd); run with --gtest_also_run_disabled_tests for the counts.
 INSTANTIATE_TEST_SUITE_P(
     DISABLED_KnownToAllocate, FramePathAllocation,
-    ::testing::Values(Param{ImageFormat::kPgm, TiffCodec::kNone, true, false, "pgm_quality"},
-                      Param{ImageFormat::kPgm, TiffCodec::kNone, false, true, "pgm_tracker"},
+    ::testing::Values(Param{ImageFormat::kPgm, TiffCodec::kNone, false, true, "pgm_tracker"},
                       Param{ImageFormat::kTiff, TiffCodec::kZstd, false, false, "tiff_zstd"}),
     nameOf);
 

@@ -13,3 +13,21 @@ alignd_add_gtest(test_tracking_e2e
   LABELS "integration"
   TIMEOUT 600)
 add_dependencies(test_tracking_e2e alignd alignd-simulate alignd-eval)
+
+# Reference-geometry mode end to end: both output geometries on one flat-ground
+# flight, each measured by the real alignd-eval in its own frame.
+alignd_add_gtest(test_reference_mode_e2e
+  SOURCES reference_mode_e2e_test.cpp
+  LIBS alignd::test_support nlohmann_json::nlohmann_json
+  LABELS "integration"
+  TIMEOUT 600)
+add_dependencies(test_reference_mode_e2e alignd alignd-simulate alignd-eval)
+
+# Raw frames stored and re-aligned bit for bit (`alignd replay --store-raw`, then
+# `alignd replay --session`): the real alignd and alignd-simulate binaries.
+alignd_add_gtest(test_realign_e2e
+  SOURCES realign_e2e_test.cpp
+  LIBS alignd::storage alignd::test_support
+  LABELS "integration"
+  TIMEOUT 600)
+add_dependencies(test_realign_e2e alignd alignd-simulate)

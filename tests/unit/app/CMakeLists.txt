@@ -9,3 +9,10 @@ alignd_add_gtest(test_shipped_configs
   SOURCES shipped_configs_test.cpp
   LIBS alignd::app
   LABELS "unit")
+
+# Raw frame storage and the checks of `alignd replay --session` (real sessions
+# in a temporary directory, the shipped example calibration).
+alignd_add_gtest(test_session_replay
+  SOURCES session_replay_test.cpp
+  LIBS alignd::app opencv_imgcodecs
+  LABELS "unit")

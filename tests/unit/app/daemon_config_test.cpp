@@ -46,6 +46,24 @@ TEST(DaemonConfig, GoodConfigParsesWithDefaults) {
   EXPECT_EQ(c->socketPath, "/run/alignd/alignd.sock");
 }
 
+// align: the output geometry; rectified unless asked, checked like every key.
+TEST(DaemonConfig, AlignModeIsRectifiedByDefaultAndCheckedWhenGiven) {
+  auto d = parse(kGood);
+  ASSERT_TRUE(d) << d.message();
+  EXPECT_EQ(d->align.mode, AlignMode::kRectified);
+  auto r = parse(std::string(kGood) + "align: {mode: reference, reference_passthrough_px: 0.25}\n");
+  ASSERT_TRUE(r) << r.message();
+  EXPECT_EQ(r->align.mode, AlignMode::kReference);
+  EXPECT_DOUBLE_EQ(r->align.referencePassthroughMaxPx, 0.25);
+  for (const char* bad : {"align: {mode: sideways}\n", "align: {mode: reference, typo: 1}\n",
+                          "align: {mode: reference, reference_passthrough_px: -1}\n",
+                          "align: {reference_passthrough_px: 0.2}\n"}) {
+    auto c = parse(std::string(kGood) + bad);
+    ASSERT_FALSE(c) << bad;
+    EXPECT_NE(c.message().find("align."), std::string::npos) << c.message();
+  }
+}
+
 // Found by the config fuzzer: a key that is a list used to escape as an
 // exception (std::terminate in alignd).
 TEST(DaemonConfig, AKeyThatIsAListIsAnErrorNotACrash) {

@@ -686,5 +686,61 @@ TEST_F(ReplayTest, NotAVideoFailsToOpenNamingThePath) {
   EXPECT_NE(s.message().find("junk.mkv"), std::string::npos) << s.message();
 }
 
+TEST_F(ReplayTest, LoopingPlaysTheRecordingAgainWithMonotonicTimestampsAndSequence) {
+  const auto images = writeImages(dir_ / "loop", 3, cv::Size(16, 16), CV_8UC1, "pgm");
+  const std::vector<std::int64_t> ts = {1'000, 100'001'000, 200'001'000};
+  {
+    std::ofstream csv(dir_ / "loop" / "timestamps.csv");
+    csv << "frame,timestamp_ns\n";
+    for (std::size_t i = 0; i < ts.size(); ++i) csv << i << "," << ts[i] << "\n";
+  }
+  auto o = fastOptions(dir_ / "loop");
+  o.loops = 3;
+  ReplaySource src(o);
+  ASSERT_TRUE(src.open().isOk()) << src.open().message();
+  ASSERT_EQ(src.framePeriodNs(), 100'000'000);
+  auto sink = runToEnd(src);
+  const auto got = sink->delivered();
+  ASSERT_EQ(got.size(), 9u);
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    // Pass k: the recorded timestamps shifted by k * (span + one period).
+    const auto pass = static_cast<std::int64_t>(i / 3);
+    EXPECT_EQ(got[i].info.sequence, i);
+    EXPECT_EQ(got[i].info.timestampNs, ts[i % 3] + pass * 300'000'000) << "frame " << i;
+    EXPECT_EQ(cv::norm(got[i].image, images[i % 3], cv::NORM_INF), 0.0) << "frame " << i;
+  }
+  EXPECT_FALSE(sink->endError()) << sink->endReason();
+  EXPECT_NE(sink->endReason().find("end of recording after 9 frames (3 loops)"), std::string::npos)
+      << sink->endReason();
+
+  o.loops = 0;
+  ReplaySource bad(o);
+  const Status s = bad.open();
+  ASSERT_FALSE(s.isOk());
+  EXPECT_NE(s.message().find("loops must be >= 1"), std::string::npos) << s.message();
+}
+
+TEST_F(ReplayTest, LoopingAVideoReopensItForEachPass) {
+  const auto frames = noiseFrames(4, cv::Size(32, 24));
+  const fs::path path = dir_ / "loop.mkv";
+  if (!writeVideo(path, "FFV1", frames, 25.0)) {
+    GTEST_SKIP() << "neither OpenCV's FFmpeg writer nor the ffmpeg CLI wrote FFV1";
+  }
+  auto o = fastOptions(path);
+  o.loops = 2;
+  ReplaySource src(o);
+  ASSERT_TRUE(src.open().isOk()) << src.open().message();
+  auto sink = runToEnd(src);
+  const auto got = sink->delivered();
+  ASSERT_EQ(got.size(), 8u) << sink->endReason();
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(got[i].info.sequence, i);
+    EXPECT_EQ(got[i].info.timestampNs,
+              o.epochRealtimeNs + static_cast<std::int64_t>(i) * 40'000'000);
+    EXPECT_EQ(cv::norm(got[i].image, frames[i % 4], cv::NORM_INF), 0.0) << "frame " << i;
+  }
+  EXPECT_FALSE(sink->endError()) << sink->endReason();
+}
+
 }  // namespace
 }  // namespace alignd

@@ -174,6 +174,12 @@ TEST(DisparityTracker, OptionsAreValidatedByField) {
   o.maxRatePxPerS = 0.0;
   EXPECT_NE(validateTrackerOptions(o).message().find("'max_rate_px_per_s'"), std::string::npos);
   o = {};
+  o.maxClimbRateMps = -1.0;
+  EXPECT_NE(validateTrackerOptions(o).message().find("'max_climb_rate_mps'"), std::string::npos);
+  o = {};
+  o.predictIntervals = 11.0;
+  EXPECT_NE(validateTrackerOptions(o).message().find("'predict_intervals'"), std::string::npos);
+  o = {};
   o.band = 1.5;
   EXPECT_FALSE(DisparityTracker::create(o, kSize, CV_8UC1, {1, 0}, 0.0));
   EXPECT_FALSE(DisparityTracker::create({}, cv::Size(64, 64), CV_8UC1, {1, 0}, 0.0));
@@ -252,6 +258,75 @@ TEST(DisparityFilter, RateLimitsAStep) {
   EXPECT_NEAR(f.value(), 20.0, 1e-9);
   // Two measurements for the window to follow, then 10 px at 1 px each.
   EXPECT_EQ(steps, 11);
+}
+
+// f·B of the reference rig (px·m): 9434 px focal length, 0.15 m baseline.
+constexpr double kFocalBaselinePxM = 9434.0 * 0.15;
+
+// A fast descent: d rises at 7.5 px/s from 25 px (56.6 m; 17 m/s there,
+// slowing to 3.5 m/s at 55 px), measured every 0.4 s (every other frame at
+// 5 FPS) with 0.03 px of noise and one 3 px spike (a tree passing under a
+// tile cluster). The old filter (median Hampel, 5 px/s limit) fell behind by
+// 2.5 px per second of descent.
+TEST(DisparityFilter, FollowsARampOfSevenAndAHalfPixelsPerSecond) {
+  const double rate = 7.5;
+  const double interval = 0.4;
+  const auto intervalNs = static_cast<std::int64_t>(interval * kSecond);
+  DisparityFilter f(5, 3.0, 5.0, 20.0, kFocalBaselinePxM);
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.03);
+  auto truth = [&](int i) { return 25.0 + rate * interval * i; };
+  int spikes = 0;
+  for (int i = 0; i < 11; ++i) {
+    const bool spike = i == 7;
+    const bool inlier = f.push(truth(i) + noise(rng) + (spike ? 3.0 : 0.0), i * intervalNs);
+    if (spike) {
+      EXPECT_FALSE(inlier) << "the spike at measurement " << i;
+      spikes += !inlier;
+    }
+    if (i < 2) continue;
+    ASSERT_TRUE(f.ready());
+    if (i < 4) continue;  // the window needs four measurements to see a line
+    // Settled: no lag at the measurement; along the trend one interval ahead
+    // (when new maps come into use) within 0.15 px of where the ground is then.
+    EXPECT_NEAR(f.value(), truth(i), 0.12) << "measurement " << i;
+    EXPECT_NEAR(f.trendPxPerS(), rate, 0.3) << "measurement " << i;
+    EXPECT_NEAR(f.predict((i + 1) * intervalNs), truth(i + 1), 0.15) << "measurement " << i;
+  }
+  EXPECT_EQ(spikes, 1);
+}
+
+TEST(DisparityFilter, RateLimitComesFromTheClimbRate) {
+  DisparityFilter f(5, 3.0, 5.0, 10.0, kFocalBaselinePxM);
+  // |dd/dt| = d²·v/(f·B): 20 px at 10 m/s is 2.83 px/s.
+  EXPECT_NEAR(f.rateLimitPxPerS(20.0), 400.0 * 10.0 / kFocalBaselinePxM, 1e-9);
+  EXPECT_NEAR(f.rateLimitPxPerS(40.0), 4.0 * f.rateLimitPxPerS(20.0), 1e-9);
+  // Without f·B the constant limit applies.
+  EXPECT_DOUBLE_EQ(DisparityFilter(5, 3.0, 5.0).rateLimitPxPerS(20.0), 5.0);
+  // A jump no platform can make moves the output at the limit only.
+  std::int64_t t = 0;
+  for (int i = 0; i < 5; ++i, t += kSecond / 5) f.push(20.0 + 0.01 * (i % 2), t);
+  const double before = f.value();
+  for (int i = 0; i < 5; ++i, t += kSecond / 5) f.push(30.0, t);
+  // 1 s at no more than the limit at 30 px (6.4 px/s).
+  EXPECT_GT(f.value(), 20.5);
+  EXPECT_LE(f.value() - before, f.rateLimitPxPerS(30.0) * 1.0 + 1e-9);
+  EXPECT_LT(f.value(), 30.0 - 1.0);
+}
+
+TEST(DisparityFilter, DoesNotExtrapolateAStep) {
+  // A roof coming under the cameras is a step, not a climb: no overshoot.
+  DisparityFilter f(5, 3.0, 100.0);
+  std::int64_t t = 0;
+  for (int i = 0; i < 6; ++i, t += kSecond) f.push(15.0 + 0.005 * (i % 2), t);
+  double highest = 0.0;
+  for (int i = 0; i < 8; ++i, t += kSecond) {
+    f.push(15.35, t);
+    highest = std::max(highest, f.predict(t + kSecond));
+  }
+  EXPECT_NEAR(f.value(), 15.35, 1e-9);
+  EXPECT_LE(highest, 15.35 + 1e-9);
+  EXPECT_DOUBLE_EQ(f.trendPxPerS(), 0.0);
 }
 
 TEST(DisparityTracker, ReportsANewDisparityOnlyBeyondTheThreshold) {
