@@ -145,4 +145,11 @@ std::string readFile(const std::filesystem::path& path) {
   return os.str();
 }
 
+std::string sessionFromOutput(const std::string& stdoutText) {
+  const auto pos = stdoutText.find("session: ");
+  if (pos == std::string::npos) return {};
+  const auto end = stdoutText.find('\n', pos);
+  return stdoutText.substr(pos + 9, end == std::string::npos ? std::string::npos : end - pos - 9);
+}
+
 }  // namespace alignd::test

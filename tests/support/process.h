@@ -74,4 +74,8 @@ std::filesystem::path cachedFlight(const std::vector<std::string>& simulatorArgs
 
 std::string readFile(const std::filesystem::path& path);
 
+// The session directory from alignd's output (its "session: DIR" line); ""
+// when there is none.
+std::string sessionFromOutput(const std::string& stdoutText);
+
 }  // namespace alignd::test

@@ -30,9 +30,8 @@ TEST(Provenance, ReplaySessionHoldsVersionsCommandLineAndCalibration) {
                                          "--fast"};
   const RunResult r = run(argv);
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  const auto pos = r.out.find("session: ");
-  ASSERT_NE(pos, std::string::npos) << r.out;
-  const fs::path session = r.out.substr(pos + 9, r.out.find('\n', pos) - pos - 9);
+  const fs::path session = test::sessionFromOutput(r.out);
+  ASSERT_FALSE(session.empty()) << r.out;
   const fs::path file = session / "provenance.json";
   ASSERT_TRUE(fs::is_regular_file(file)) << file;
   EXPECT_FALSE(fs::exists(session / "provenance.json.tmp"));

@@ -36,13 +36,6 @@ fs::path climbingFlight() {
   return dir;
 }
 
-std::string sessionOf(const std::string& stdoutText) {
-  const auto pos = stdoutText.find("session: ");
-  if (pos == std::string::npos) return {};
-  const auto end = stdoutText.find('\n', pos);
-  return stdoutText.substr(pos + 9, end - pos - 9);
-}
-
 fs::path record(const fs::path& out, const std::vector<std::string>& extra) {
   const fs::path f = climbingFlight();
   std::vector<std::string> args = {test::alignd(),
@@ -62,7 +55,7 @@ fs::path record(const fs::path& out, const std::vector<std::string>& extra) {
   args.insert(args.end(), extra.begin(), extra.end());
   const RunResult r = run(args);
   EXPECT_EQ(r.code, 0) << r.out << r.err;
-  return sessionOf(r.out);
+  return test::sessionFromOutput(r.out);
 }
 
 RunResult realign(const fs::path& session, const fs::path& out) {
@@ -82,7 +75,7 @@ void expectReproduced(const fs::path& session, const fs::path& out) {
   ASSERT_EQ(recorded.size(), static_cast<std::size_t>(kFrames));
   const RunResult r = realign(session, out);
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  const fs::path again = sessionOf(r.out);
+  const fs::path again = test::sessionFromOutput(r.out);
   ASSERT_FALSE(again.empty()) << r.out;
   ASSERT_NE(again, session);
   const std::vector<IndexRow> rows = rowsOf(again);
@@ -141,7 +134,7 @@ TEST(RealignEndToEnd, SessionsThatCannotBeRealignedAreRefusedNamingTheCause) {
            (climbingFlight() / "cam0").string(), "--camera", (climbingFlight() / "cam1").string(),
            "--out", (out / "plain").string(), "--fast", "--min-free-mb", "0"});
   ASSERT_EQ(plain.code, 0) << plain.err;
-  const fs::path plainSession = sessionOf(plain.out);
+  const fs::path plainSession = test::sessionFromOutput(plain.out);
   RunResult r = realign(plainSession, out / "x");
   EXPECT_EQ(r.code, 2) << r.out << r.err;
   EXPECT_NE(r.err.find(plainSession.string()), std::string::npos) << r.err;

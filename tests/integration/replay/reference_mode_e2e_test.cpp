@@ -32,13 +32,6 @@ fs::path flight() {
   return dir;
 }
 
-std::string sessionOf(const std::string& stdoutText) {
-  const auto pos = stdoutText.find("session: ");
-  if (pos == std::string::npos) return {};
-  const auto end = stdoutText.find('\n', pos);
-  return stdoutText.substr(pos + 9, end - pos - 9);
-}
-
 struct Measured {
   double mean = 0.0, p95 = 0.0, max = 0.0, samples = 0.0;
   std::string log;  // alignd's stderr
@@ -61,7 +54,7 @@ Measured replayAndMeasure(const std::vector<std::string>& modeArgs) {
   EXPECT_EQ(r.code, 0) << r.out << r.err;
   std::vector<std::string> eval = {test::binary("tools/eval/alignd-eval"),
                                    "--session",
-                                   sessionOf(r.out),
+                                   test::sessionFromOutput(r.out),
                                    "--truth",
                                    f.string(),
                                    "--step",
@@ -121,8 +114,9 @@ TEST(ReferenceModeEndToEnd, AWrongDisparityIsMeasuredAsMisaligned) {
            (f / "cam0").string(), "--camera", (f / "cam1").string(), "--out", out.path().string(),
            "--disparity", "0", "--fast", "--align-mode", "reference"});
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  const RunResult e = run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(r.out),
-                           "--truth", f.string(), "--json", "--align-mode", "reference"});
+  const RunResult e =
+      run({test::binary("tools/eval/alignd-eval"), "--session", test::sessionFromOutput(r.out),
+           "--truth", f.string(), "--json", "--align-mode", "reference"});
   ASSERT_EQ(e.code, 0) << e.out << e.err;
   EXPECT_GT(nlohmann::json::parse(e.out).at("epe").at("mean_px").get<double>(), 5.0);
 }
@@ -151,8 +145,9 @@ TEST(ReferenceModeEndToEnd, AutoTracksTheGroundFromAWrongStart) {
                      << "health: {socket: " << (work.path() / "alignd.sock").string() << "}\n";
   const RunResult r = run({test::alignd(), "--config", cfg.string()});
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  const RunResult e = run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(r.out),
-                           "--truth", f.string(), "--json", "--align-mode", "reference"});
+  const RunResult e =
+      run({test::binary("tools/eval/alignd-eval"), "--session", test::sessionFromOutput(r.out),
+           "--truth", f.string(), "--json", "--align-mode", "reference"});
   ASSERT_EQ(e.code, 0) << e.out << e.err;
   const auto doc = nlohmann::json::parse(e.out);
   const auto& frames = doc.at("frames");

@@ -44,18 +44,11 @@ std::vector<std::string> replayArgs(const fs::path& out) {
           "--fast"};
 }
 
-std::string sessionOf(const std::string& stdoutText) {
-  const auto pos = stdoutText.find("session: ");
-  if (pos == std::string::npos) return {};
-  const auto end = stdoutText.find('\n', pos);
-  return stdoutText.substr(pos + 9, end - pos - 9);
-}
-
 TEST(ReplayEndToEnd, WritesEveryPairAndAnIndexThatMatchesTheFiles) {
   TempDir out("alignd-replay");
   const RunResult r = run(replayArgs(out.path()));
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  const fs::path session = sessionOf(r.out);
+  const fs::path session = test::sessionFromOutput(r.out);
   ASSERT_FALSE(session.empty()) << r.out;
   ASSERT_TRUE(fs::is_directory(session));
   EXPECT_NE(r.out.find("sets: " + std::to_string(kFrames) + " paired, " + std::to_string(kFrames) +
@@ -99,8 +92,9 @@ TEST(ReplayEndToEnd, AlignedPairsAreWithinHalfAPixelOfTheGroundTruth) {
   TempDir out("alignd-replay");
   const RunResult r = run(replayArgs(out.path()));
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  const RunResult e = run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(r.out),
-                           "--truth", flight().string(), "--step", "4", "--json"});
+  const RunResult e =
+      run({test::binary("tools/eval/alignd-eval"), "--session", test::sessionFromOutput(r.out),
+           "--truth", flight().string(), "--step", "4", "--json"});
   ASSERT_EQ(e.code, 0) << e.out << e.err;
   const auto doc = nlohmann::json::parse(e.out);
   const double mean = doc.at("epe").at("mean_px").get<double>();
@@ -117,8 +111,8 @@ TEST(ReplayEndToEnd, AWrongDisparityIsMeasuredAsMisaligned) {
   const RunResult good = run(args);
   ASSERT_EQ(good.code, 0) << good.err;
   const RunResult ge =
-      run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(good.out), "--truth",
-           flight().string(), "--step", "4", "--json"});
+      run({test::binary("tools/eval/alignd-eval"), "--session", test::sessionFromOutput(good.out),
+           "--truth", flight().string(), "--step", "4", "--json"});
   ASSERT_EQ(ge.code, 0) << ge.err;
   const double truePx = nlohmann::json::parse(ge.out).at("frames").at(0).at("disparity_px");
   TempDir out2("alignd-replay");
@@ -127,8 +121,9 @@ TEST(ReplayEndToEnd, AWrongDisparityIsMeasuredAsMisaligned) {
   args.insert(args.end(), {"--disparity", std::to_string(truePx + 2.0), "--fast"});
   const RunResult bad = run(args);
   ASSERT_EQ(bad.code, 0) << bad.err;
-  const RunResult be = run({test::binary("tools/eval/alignd-eval"), "--session", sessionOf(bad.out),
-                            "--truth", flight().string(), "--step", "4", "--json"});
+  const RunResult be =
+      run({test::binary("tools/eval/alignd-eval"), "--session", test::sessionFromOutput(bad.out),
+           "--truth", flight().string(), "--step", "4", "--json"});
   ASSERT_EQ(be.code, 0) << be.err;
   EXPECT_NEAR(nlohmann::json::parse(be.out).at("epe").at("mean_px").get<double>(), 2.0, 0.3);
 }
@@ -137,11 +132,11 @@ TEST(ReplayEndToEnd, TwoRunsMakeTwoSessionsAndLeaveTheFirstUntouched) {
   TempDir out("alignd-replay");
   const RunResult a = run(replayArgs(out.path()));
   ASSERT_EQ(a.code, 0) << a.err;
-  const fs::path first = sessionOf(a.out);
+  const fs::path first = test::sessionFromOutput(a.out);
   const std::string indexBefore = test::readFile(first / "index.csv");
   const RunResult b = run(replayArgs(out.path()));
   ASSERT_EQ(b.code, 0) << b.err;
-  const fs::path second = sessionOf(b.out);
+  const fs::path second = test::sessionFromOutput(b.out);
   EXPECT_NE(first, second);
   EXPECT_EQ(test::readFile(first / "index.csv"), indexBefore);
 }
@@ -245,7 +240,7 @@ TEST(ReplayWithConfig, TheSameRunFromAConfigFileWritesTheSession) {
                      << "health: {socket: " << (work.path() / "alignd.sock").string() << "}\n";
   const RunResult r = run({test::alignd(), "--config", cfg.string()});
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  const fs::path session = sessionOf(r.out);
+  const fs::path session = test::sessionFromOutput(r.out);
   auto rows = readIndex((session / "index.csv").string());
   ASSERT_TRUE(rows) << rows.message();
   ASSERT_EQ(rows->size(), static_cast<std::size_t>(kFrames));

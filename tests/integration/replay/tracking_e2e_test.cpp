@@ -62,13 +62,6 @@ std::vector<double> trueDisparities() {
   return out;
 }
 
-std::string sessionOf(const std::string& stdoutText) {
-  const auto pos = stdoutText.find("session: ");
-  if (pos == std::string::npos) return {};
-  const auto end = stdoutText.find('\n', pos);
-  return stdoutText.substr(pos + 9, end - pos - 9);
-}
-
 // At the recorded pace (5 FPS), as on the aircraft: new maps are built
 // between two frames.
 std::vector<std::string> replayArgs(const fs::path& out, std::vector<std::string> disparity) {
@@ -93,7 +86,7 @@ Replayed replay(const fs::path& out, std::vector<std::string> disparity) {
   Replayed r;
   const RunResult p = run(replayArgs(out, std::move(disparity)));
   EXPECT_EQ(p.code, 0) << p.out << p.err;
-  r.session = sessionOf(p.out);
+  r.session = test::sessionFromOutput(p.out);
   auto rows = readIndex(r.session / "index.csv");
   EXPECT_TRUE(rows) << rows.message();
   if (rows) r.rows = rows.value();
@@ -220,7 +213,7 @@ TEST(TrackingConfig, AutoModeFromAConfigFileTracks) {
                      << "health: {socket: " << (work.path() / "alignd.sock").string() << "}\n";
   const RunResult r = run({test::alignd(), "--config", cfg.string()});
   ASSERT_EQ(r.code, 0) << r.out << r.err;
-  auto rows = readIndex(fs::path(sessionOf(r.out)) / "index.csv");
+  auto rows = readIndex(fs::path(test::sessionFromOutput(r.out)) / "index.csv");
   ASSERT_TRUE(rows) << rows.message();
   ASSERT_EQ(rows->size(), static_cast<std::size_t>(kFrames));
   EXPECT_EQ(rows->back().disparitySource, "tracked");
