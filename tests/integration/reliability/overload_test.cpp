@@ -51,31 +51,12 @@ TEST(Overload, ASlowWriterCostsCountedDropsNeverAStalledCameraAndLatencyStaysBou
   test::Process p;
   // --fsync none: the periodic syncfs() of the default policy would add this
   // machine's disk latency to the latency bound; durability is tested elsewhere.
-  ASSERT_TRUE(p.start({test::alignd(),
-                       "replay",
-                       "--calibration",
-                       (f / "calibration.yml").string(),
-                       "--camera",
-                       (f / "cam0").string(),
-                       "--camera",
-                       (f / "cam1").string(),
-                       "--out",
-                       out.string(),
-                       "--altitude",
-                       "80",
-                       "--rate",
-                       std::to_string(kRateFps),
-                       "--overflow",
-                       "drop_newest",
-                       "--inject-write-delay-ms",
-                       std::to_string(kWriteDelayMs),
-                       "--fsync",
-                       "none",
-                       "--loop",
-                       std::to_string(kLoops),
-                       "--socket",
-                       socket.string()},
-                      work.path()));
+  ASSERT_TRUE(
+      p.start(test::replayArgv(f, out, socket,
+                               {"--rate", std::to_string(kRateFps), "--overflow", "drop_newest",
+                                "--inject-write-delay-ms", std::to_string(kWriteDelayMs), "--fsync",
+                                "none", "--loop", std::to_string(kLoops)}),
+              work.path()));
   const auto samples =
       test::monitorRun(p, socket, std::chrono::milliseconds(50), std::chrono::minutes(5));
   ASSERT_EQ(p.wait(std::chrono::minutes(2)), 0) << p.err();

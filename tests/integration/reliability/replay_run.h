@@ -130,6 +130,23 @@ struct RunSummary {
   double latencyP99Ms = -1.0;
 };
 
+// `alignd replay` of a flight (calibration.yml, cam0/, cam1/) into `out` at
+// 80 m, health on `socket`, followed by `options`.
+inline std::vector<std::string> replayArgv(const std::filesystem::path& flight,
+                                           const std::filesystem::path& out,
+                                           const std::filesystem::path& socket,
+                                           const std::vector<std::string>& options) {
+  std::vector<std::string> argv{alignd(),        "replay",
+                                "--calibration", (flight / "calibration.yml").string(),
+                                "--camera",      (flight / "cam0").string(),
+                                "--camera",      (flight / "cam1").string(),
+                                "--out",         out.string(),
+                                "--socket",      socket.string(),
+                                "--altitude",    "80"};
+  argv.insert(argv.end(), options.begin(), options.end());
+  return argv;
+}
+
 inline std::optional<RunSummary> parseSummary(const std::string& out) {
   RunSummary s;
   bool sets = false, align = false;

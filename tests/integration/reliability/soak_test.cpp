@@ -162,11 +162,9 @@ TEST(Soak, FullSpeedReplayLosesNoFrameSetAndItsMemoryStaysFlat) {
   const fs::path out = work / "out";
   const fs::path socket = work / "alignd.sock";
   test::Process p;
-  ASSERT_TRUE(p.start({test::alignd(), "replay", "--calibration", (f / "calibration.yml").string(),
-                       "--camera", (f / "cam0").string(), "--camera", (f / "cam1").string(),
-                       "--out", out.string(), "--altitude", "80", "--fast", "--loop",
-                       std::to_string(size.loops()), "--socket", socket.string()},
-                      work.path()));
+  ASSERT_TRUE(
+      p.start(test::replayArgv(f, out, socket, {"--fast", "--loop", std::to_string(size.loops())}),
+              work.path()));
   const auto samples =
       test::monitorRun(p, socket, std::chrono::milliseconds(20), std::chrono::minutes(120));
   ASSERT_EQ(p.wait(std::chrono::minutes(2)), 0) << p.err();
@@ -216,29 +214,12 @@ TEST(Soak, WriterSlowerThanCaptureCountsEveryDropAndItsMemoryStaysFlat) {
   const fs::path out = work / "out";
   const fs::path socket = work / "alignd.sock";
   test::Process p;
-  ASSERT_TRUE(p.start({test::alignd(),
-                       "replay",
-                       "--calibration",
-                       (f / "calibration.yml").string(),
-                       "--camera",
-                       (f / "cam0").string(),
-                       "--camera",
-                       (f / "cam1").string(),
-                       "--out",
-                       out.string(),
-                       "--altitude",
-                       "80",
-                       "--rate",
-                       std::to_string(kRateFps),
-                       "--overflow",
-                       "drop_newest",
-                       "--inject-write-delay-ms",
-                       std::to_string(kWriteDelayMs),
-                       "--loop",
-                       std::to_string(size.loops()),
-                       "--socket",
-                       socket.string()},
-                      work.path()));
+  ASSERT_TRUE(
+      p.start(test::replayArgv(f, out, socket,
+                               {"--rate", std::to_string(kRateFps), "--overflow", "drop_newest",
+                                "--inject-write-delay-ms", std::to_string(kWriteDelayMs), "--loop",
+                                std::to_string(size.loops())}),
+              work.path()));
   const auto samples =
       test::monitorRun(p, socket, std::chrono::milliseconds(50), std::chrono::minutes(120));
   ASSERT_EQ(p.wait(std::chrono::minutes(2)), 0) << p.err();
