@@ -7,13 +7,16 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# alignd_add_gtest(<name> SOURCES ... LIBS ... LABELS ...)
+# alignd_add_gtest(<name> SOURCES ... LIBS ... LABELS ... [TIMEOUT s]
+#                  [RESOURCE_LOCK name])
+# RESOURCE_LOCK: the test cases never run at the same time as any other test
+# holding the same lock (ctest -j), e.g. those that cpack one build directory.
 # `alignd_threads_tests` builds just the tests labelled `threads` (and what
 # they run): the ThreadSanitizer stage of tools/test builds only that.
 add_custom_target(alignd_threads_tests)
 
 function(alignd_add_gtest name)
-  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "" "TIMEOUT;RESOURCE_LOCK" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
@@ -28,9 +31,13 @@ function(alignd_add_gtest name)
   # the first is lost), so the labels are set by a script ctest runs after the
   # discovered tests are defined.
   set(label_script "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
+  set(extra_properties "")
+  if(ARG_RESOURCE_LOCK)
+    set(extra_properties " RESOURCE_LOCK ${ARG_RESOURCE_LOCK}")
+  endif()
   file(WRITE "${label_script}"
        "foreach(t IN LISTS ${name}_TESTS)\n"
-       "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"${ARG_LABELS}\")\n"
+       "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"${ARG_LABELS}\"${extra_properties})\n"
        "endforeach()\n")
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${label_script}")
   if("threads" IN_LIST ARG_LABELS)

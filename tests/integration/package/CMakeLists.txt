@@ -4,7 +4,9 @@ alignd_add_gtest(test_package
   SOURCES package_test.cpp
   LIBS alignd::test_support
   LABELS "integration;package"
-  TIMEOUT 600)
+  TIMEOUT 600
+  # cpack of this build directory (and the install test's Debian root): one at a time.
+  RESOURCE_LOCK alignd_package)
 target_compile_definitions(test_package PRIVATE
   ALIGND_TEST_BUILD_DIR="${PROJECT_BINARY_DIR}"
   ALIGND_TEST_CPACK="${CMAKE_CPACK_COMMAND}"
@@ -24,7 +26,8 @@ alignd_add_gtest(test_package_install
   SOURCES apt_install_test.cpp
   LIBS alignd::test_support
   LABELS "package"
-  TIMEOUT 1200)
+  TIMEOUT 1200
+  RESOURCE_LOCK alignd_package)
 target_compile_definitions(test_package_install PRIVATE
   ALIGND_TEST_BUILD_DIR="${PROJECT_BINARY_DIR}"
   ALIGND_TEST_CPACK="${CMAKE_CPACK_COMMAND}"
