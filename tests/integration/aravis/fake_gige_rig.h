@@ -31,7 +31,6 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -262,13 +261,20 @@ class AligndRunFixture : public ::testing::Test {
     return r ? r->size() : 0;
   }
   // "camera C: N frames, M unmatched, ..." of the summary; ~0 when absent.
+  // (Parsed with sscanf: GCC 12's -Wmaybe-uninitialized misfires on <regex>
+  // in the sanitizer builds.)
   std::uint64_t summaryCount(int camera, const std::string& what) const {
-    const std::regex re("camera " + std::to_string(camera) +
-                        ": ([0-9]+) frames, ([0-9]+) unmatched");
-    std::smatch m;
     const std::string out = alignd_.out();
-    if (!std::regex_search(out, m, re)) return ~0ull;
-    return std::stoull(what == "frames" ? m[1].str() : m[2].str());
+    const std::string key = "camera " + std::to_string(camera) + ": ";
+    for (std::size_t pos = out.find(key); pos != std::string::npos; pos = out.find(key, pos + 1)) {
+      unsigned long long frames = 0;
+      unsigned long long unmatched = 0;
+      if (std::sscanf(out.c_str() + pos + key.size(), "%llu frames, %llu unmatched", &frames,
+                      &unmatched) == 2) {
+        return what == "frames" ? frames : unmatched;
+      }
+    }
+    return ~0ull;
   }
   // Stops alignd with SIGINT; its exit code.
   int interrupt() {
