@@ -31,6 +31,7 @@
 #include <filesystem>
 #include <fstream>
 #include <new>
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
 #include <thread>
@@ -282,10 +283,31 @@ TEST(AllocationCounter, CountsAllocationsOnOtherThreadsOnly) {
   EXPECT_EQ(gCount.load(), 2u);
 }
 
+// OpenCV allocates a pool thread's thread-local data (its RNG state) the
+// first time that thread runs a parallel body: once per thread, not per set.
+// Which pool thread first joins the fast remap's parallel rows depends on the
+// scheduler, so every pool thread is made to run one body before counting.
+void warmEveryPoolThread() {
+  const int threads = std::max(1, cv::getNumThreads());
+  std::atomic<int> entered{0};
+  cv::parallel_for_(
+      cv::Range(0, threads),
+      [&](const cv::Range&) {
+        entered.fetch_add(1);
+        // Hold this stripe until every stripe has a thread (or 2 s passed).
+        const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+        while (entered.load() < threads && std::chrono::steady_clock::now() < until) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        }
+      },
+      threads);
+}
+
 TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
   tlExempt = true;
   void* warm[4];
   backtrace(warm, 4);  // loads the unwinder before the window
+  warmEveryPoolThread();
 
   test::TempDir work("alignd-alloc");
   const fs::path flight = pgmFlight(work.path());
