@@ -407,20 +407,27 @@ TEST(AravisSource, ALostCameraReconnectsWhileTheOtherKeepsStreaming) {
   ASSERT_TRUE(cam1.start());  // plugged in again
   ASSERT_TRUE(eventually([&] { return lost.connected(); }, 60s));
   EXPECT_EQ(counter(lost, "reconnects"), 1u);
-  ASSERT_TRUE(eventually([&] { return rig.recorder.count(1) >= lostFrames + 10; }, 30s));
+  // One more than the 10 pairs asked for below: stopping the rig may cut the
+  // last firing after one camera's frame arrived and before the other's.
+  ASSERT_TRUE(eventually([&] { return rig.recorder.count(1) >= lostFrames + 11; }, 30s));
   rig.stop();
 
   // Pairs resume: the frames after the reconnection answer firings that the
-  // other camera answered too.
+  // other camera answered too (up to the last firing camera 0 delivered).
   std::set<std::int64_t> ids0;
   for (const Record& r : rig.recorder.of(0)) ids0.insert(r.info.triggerId);
+  const std::int64_t last0 = ids0.empty() ? -1 : *ids0.rbegin();
   const auto after = rig.recorder.of(1);
   std::size_t resumed = 0;
+  std::size_t answerable = 0;
   for (std::size_t i = lostFrames; i < after.size(); ++i) {
     EXPECT_GE(after[i].info.triggerId, 0);
+    if (after[i].info.triggerId > last0) continue;
+    ++answerable;
     resumed += ids0.count(after[i].info.triggerId);
   }
-  EXPECT_EQ(resumed, after.size() - lostFrames);
+  EXPECT_GE(answerable + 1, after.size() - lostFrames);
+  EXPECT_EQ(resumed, answerable);
   const Pairing pairing = pairInArrivalOrder(rig.recorder.all(), 100'000'000);
   std::size_t setsAfter = 0;
   for (const auto& set : pairing.sets) {
