@@ -487,13 +487,20 @@ TEST_F(HealthServerTest, AllAbuseAtOnceWhileAWellBehavedClientIsServed) {
   std::optional<nlohmann::json> r;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(test::kWaitMs);
   do {
-    LineClient c = connected();
+    // The listen backlog may still be full of the abusers' connections
+    // (connect: EAGAIN): that, too, is retried until the deadline.
+    LineClient c;
+    if (c.connect(options_.socketPath) != 0) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      continue;
+    }
     ASSERT_TRUE(c.request("status"));
     r = c.readJson();
     ASSERT_TRUE(r.has_value());
     if (r->contains("state")) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   } while (std::chrono::steady_clock::now() < deadline);
+  ASSERT_TRUE(r.has_value()) << "no status answer before the deadline";
   EXPECT_EQ((*r)["state"], "running") << r->dump();
 }
 
