@@ -123,14 +123,18 @@ TEST(ReferenceModeEndToEnd, AWrongDisparityIsMeasuredAsMisaligned) {
 
 // `disparity.mode: auto` in reference mode, from a config file: the tracker
 // measures the residual along RigAligner::alignedShiftPerPixel on the
-// reference-geometry output and follows the tracking test's flight (true
-// disparity 17.7..22.7 px and back) from a wrong start, at the recorded pace.
-// The output keeps the reference's field of view, so at 640x512 the overlap
-// holds only 3 of the default 64 px tiles (fewer than min_tiles, every
-// measurement would be refused): 32 px tiles here.
-TEST(ReferenceModeEndToEnd, AutoTracksTheGroundFromAWrongStart) {
-  const fs::path f = test::cachedFlight({"--frames", "20", "--climb", "70:90", "--width", "640",
-                                         "--height", "512", "--noise", "1", "--seed", "5"});
+// reference-geometry output and moves from a wrong start (15 px) to the
+// ground of a flat flight at 80 m (19.9 px), at the recorded pace. Flat ground
+// so that what is asserted is where the tracker settles, not how many frames
+// a map rebuild takes on this machine (following a climb is the tracking
+// test's job, in the rectified mode). The output keeps the reference's field
+// of view, so at 640x512 the overlap holds only 3 of the default 64 px tiles
+// (fewer than min_tiles, every measurement would be refused): 32 px tiles.
+TEST(ReferenceModeEndToEnd, AutoFindsTheGroundFromAWrongStart) {
+  constexpr int kTrackFrames = 12;
+  const fs::path f =
+      test::cachedFlight({"--frames", std::to_string(kTrackFrames), "--altitude", "80", "--width",
+                          "640", "--height", "512", "--noise", "1", "--seed", "5"});
   TempDir out("alignd-refmode");
   TempDir work("alignd-refmode-cfg");
   const fs::path cfg = work.path() / "alignd.yaml";
@@ -151,21 +155,23 @@ TEST(ReferenceModeEndToEnd, AutoTracksTheGroundFromAWrongStart) {
   ASSERT_EQ(e.code, 0) << e.out << e.err;
   const auto doc = nlohmann::json::parse(e.out);
   const auto& frames = doc.at("frames");
-  ASSERT_EQ(frames.size(), 20u);
+  ASSERT_EQ(frames.size(), static_cast<std::size_t>(kTrackFrames));
   EXPECT_NEAR(frames.front().at("disparity_px").get<double>(), 15.0, 1e-6);
-  int changes = 0;
+  EXPECT_GT(frames.front().at("cameras").at(0).at("epe").at("mean_px").get<double>(), 3.0);
   for (std::size_t i = 0; i < frames.size(); ++i) {
     const auto& fr = frames[i];
     std::printf("set %zu: disparity %.3f px, true %.3f px, EPE mean %.3f px\n", i,
                 fr.at("disparity_px").get<double>(), fr.at("true_disparity_px").get<double>(),
                 fr.at("cameras").at(0).at("epe").at("mean_px").get<double>());
-    if (i > 0 && fr.at("disparity_px") != frames[i - 1].at("disparity_px")) ++changes;
   }
-  EXPECT_GE(changes, 4);  // it keeps following, not one jump and stuck
-  const auto& last = frames.back();
-  EXPECT_NEAR(last.at("disparity_px").get<double>(), last.at("true_disparity_px").get<double>(),
-              0.5);
-  EXPECT_LT(last.at("cameras").at(0).at("epe").at("mean_px").get<double>(), 0.5);
+  // The last four sets are on the ground: the disparity in use within 0.3 px
+  // of the truth, and the ground truth's own measure agrees.
+  for (std::size_t i = frames.size() - 4; i < frames.size(); ++i) {
+    const auto& fr = frames[i];
+    EXPECT_NEAR(fr.at("disparity_px").get<double>(), fr.at("true_disparity_px").get<double>(), 0.3)
+        << "set " << i;
+    EXPECT_LT(fr.at("cameras").at(0).at("epe").at("mean_px").get<double>(), 0.3) << "set " << i;
+  }
 }
 
 TEST(ReferenceModeBadInput, UnknownAlignModeIsRefused) {

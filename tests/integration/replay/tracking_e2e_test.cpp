@@ -6,6 +6,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -62,18 +64,23 @@ std::vector<double> trueDisparities() {
   return out;
 }
 
-// At the recorded pace (5 FPS), as on the aircraft: new maps are built
-// between two frames.
-std::vector<std::string> replayArgs(const fs::path& out, std::vector<std::string> disparity) {
+// Paced, as on the aircraft: new maps are built between two frames. The
+// tracker works on the recorded timestamps (5 FPS), so its dynamics are the
+// flight's whatever the pace; the tracked runs go at half the recorded rate
+// so that a sanitizer build on a loaded machine still builds each map before
+// the next frame, and the frame a new map lands on is the flight's, not the
+// machine's. Runs whose disparity never moves go as fast as they can.
+std::vector<std::string> replayArgs(const fs::path& out, std::vector<std::string> disparity,
+                                    std::vector<std::string> pace) {
   const fs::path f = climbingFlight();
   std::vector<std::string> args = {test::alignd(),  "replay",
                                    "--calibration", (f / "calibration.yml").string(),
                                    "--camera",      (f / "cam0").string(),
                                    "--camera",      (f / "cam1").string(),
                                    "--out",         out.string(),
-                                   "--rate",        "5",
                                    "--min-free-mb", "0"};
   args.insert(args.end(), disparity.begin(), disparity.end());
+  args.insert(args.end(), pace.begin(), pace.end());
   return args;
 }
 
@@ -83,8 +90,11 @@ struct Replayed {
 };
 
 Replayed replay(const fs::path& out, std::vector<std::string> disparity) {
+  const bool tracked = std::find(disparity.begin(), disparity.end(), "auto") != disparity.end();
   Replayed r;
-  const RunResult p = run(replayArgs(out, std::move(disparity)));
+  const RunResult p = run(replayArgs(
+      out, std::move(disparity),
+      tracked ? std::vector<std::string>{"--rate", "2.5"} : std::vector<std::string>{"--fast"}));
   EXPECT_EQ(p.code, 0) << p.out << p.err;
   r.session = test::sessionFromOutput(p.out);
   auto rows = readIndex(r.session / "index.csv");
