@@ -52,6 +52,11 @@ cameras:
   #     buffers: 8               # stream buffers allocated at (re)connection, 2..64 (default 8)
   #     packet_resend: true      # GigE: ask for lost packets again (default true); frames still
   #                              # incomplete are counted by status and never aligned
+  #     clock_jump_ms: 500       # the camera's clock is watched against the host's: a frame whose
+  #                              # camera time moved this much more or less than host time is a
+  #                              # clock jump (health: clock_jumps, clock_jumps_backward,
+  #                              # last_clock_jump_abs_ms; one log line). Pairing never uses camera
+  #                              # time, so pairs go on; 0 = not watched (default 500)
   #     reconnect: {initial_ms: 500, max_ms: 5000}  # after control-lost: retry, doubling up to max
 
 # The rig's trigger line through libgpiod (optional; example: config/v4l2-gpio.yaml).

@@ -15,6 +15,7 @@
 //       activation: RisingEdge  # hardware: TriggerActivation
 //     buffers: 8                # stream buffers, 2..64
 //     packet_resend: true       # GigE Vision packet resend requests
+//     clock_jump_ms: 500        # camera clock vs host: a larger step is a jump; 0 = off
 //     reconnect: {initial_ms: 500, max_ms: 5000}
 #include <arpa/inet.h>
 
@@ -110,6 +111,7 @@ std::unique_ptr<FrameSource> createAravisSource(YamlSection& s, const SourceCont
 
   o.nBuffers = static_cast<int>(s.integer("buffers", 8, 2, 64));
   o.packetResend = s.boolean("packet_resend", true);
+  o.clockJumpThreshold = std::chrono::milliseconds(s.integer("clock_jump_ms", 500, 0, 3'600'000));
 
   YamlSection reconnect = s.section("reconnect");
   o.reconnectInitial = std::chrono::milliseconds(reconnect.integer("initial_ms", 500, 10, 600'000));

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <utility>
@@ -95,7 +96,9 @@ const char* toString(AravisTriggerMode mode) {
   return "unknown";
 }
 
-AravisSource::AravisSource(AravisOptions options) : options_(std::move(options)) {
+AravisSource::AravisSource(AravisOptions options)
+    : options_(std::move(options)),
+      clockWatch_(std::chrono::nanoseconds(options_.clockJumpThreshold).count()) {
   const std::string& selector = !options_.address.empty()    ? options_.address
                                 : !options_.deviceId.empty() ? options_.deviceId
                                                              : options_.serial;
@@ -334,6 +337,7 @@ Status AravisSource::startStreaming(Session& session) {
   triggersAnswered_.store(triggersConsumed_, std::memory_order_release);
   haveLastFrameId_ = false;
   haveLastMatch_ = false;
+  clockWatch_.restart();
   arv_camera_start_acquisition(session.camera, &error);
   if (error != nullptr) return Status::error(name_ + ": AcquisitionStart: " + takeMessage(error));
   armed_.store(true, std::memory_order_release);
@@ -544,6 +548,21 @@ std::uint64_t AravisSource::unwrapFrameId(std::uint64_t frameId) {
   return unwrappedFrameId_;
 }
 
+void AravisSource::watchClock(std::int64_t deviceNs, std::int64_t receivedMonotonicNs) {
+  const std::int64_t jump = clockWatch_.observe(deviceNs, receivedMonotonicNs);
+  if (jump == 0) return;
+  // Camera time since the last answered firing no longer measures host time.
+  haveLastMatch_ = false;
+  clockJumps_.store(clockWatch_.jumps(), std::memory_order_relaxed);
+  clockJumpsBackward_.store(clockWatch_.backward(), std::memory_order_relaxed);
+  lastClockJumpAbsMs_.store(static_cast<std::uint64_t>(std::llabs(jump) / 1'000'000),
+                            std::memory_order_relaxed);
+  spdlog::warn(
+      "{}: the camera's clock jumped {:+.3f} s against the host's (jump {}); pairing uses "
+      "host time and goes on",
+      name_, static_cast<double>(jump) * 1e-9, clockWatch_.jumps());
+}
+
 std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int64_t deviceNs) {
   if (options_.triggerMode != AravisTriggerMode::kSoftware) return -1;
   const std::uint64_t published = triggersPublished_.load(std::memory_order_acquire);
@@ -600,6 +619,12 @@ void AravisSource::handleBuffer(void* opaque, FrameSink& sink) {
   const auto received = static_cast<std::int64_t>(arv_buffer_get_system_timestamp(buffer));
   const std::int64_t receivedNs = received > 0 ? received : hostRealtime;
   const auto deviceNs = static_cast<std::int64_t>(arv_buffer_get_timestamp(buffer));
+  // The camera's clock against the host's: the receive time on
+  // CLOCK_MONOTONIC, so that a step of the host's own wall clock is not taken
+  // for one of the camera's.
+  if (status == ARV_BUFFER_STATUS_SUCCESS) {
+    watchClock(deviceNs, receivedNs - (hostRealtime - hostMonotonic));
+  }
   const std::int64_t triggerId = matchTrigger(receivedNs, deviceNs);
 
   switch (status) {
@@ -707,6 +732,9 @@ SourceCounters AravisSource::counters() const {
       {"connection_lost", get(connectionLost_)},
       {"reconnects", get(reconnects_)},
       {"reconnect_attempts", get(reconnectAttempts_)},
+      {"clock_jumps", get(clockJumps_)},
+      {"clock_jumps_backward", get(clockJumpsBackward_)},
+      {"last_clock_jump_abs_ms", get(lastClockJumpAbsMs_)},
   };
   for (std::size_t i = 0; i < kStatCount; ++i) out[kStatCounterNames[i]] = get(stats_[i]);
   return out;

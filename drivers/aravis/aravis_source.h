@@ -11,6 +11,7 @@
 #include <string_view>
 #include <thread>
 
+#include "daemon/core/clock_jump.h"
 #include "daemon/core/status.h"
 #include "drivers/aravis/software_trigger_group.h"
 #include "drivers/frame_source.h"
@@ -58,6 +59,12 @@ struct AravisOptions {
   // GigE Vision: ask the camera to resend lost packets (Aravis' default). Off,
   // a frame that lost a packet is dropped as missing packets at once.
   bool packetResend = true;
+  // The camera's clock is watched against the host's (ClockJumpDetector): a
+  // frame whose camera timestamp advanced more than this more (or less) than
+  // the host's receive time did is a clock jump, counted and logged, and the
+  // software-trigger matcher stops using camera time across it. Pairing never
+  // uses a camera's clock. 0: not watched.
+  std::chrono::milliseconds clockJumpThreshold{500};
   // Reconnection back-off: first wait, doubled after each failed attempt up to max.
   std::chrono::milliseconds reconnectInitial{500};
   std::chrono::milliseconds reconnectMax{5000};
@@ -168,6 +175,9 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   void run(FrameSink* sink);
   void handleBuffer(void* buffer, FrameSink& sink);
   std::uint64_t unwrapFrameId(std::uint64_t frameId);
+  // Feeds clockWatch_; on a jump, counts it and drops the trigger matcher's
+  // camera-time reference.
+  void watchClock(std::int64_t deviceNs, std::int64_t receivedMonotonicNs);
   std::int64_t matchTrigger(std::int64_t leaderRealtimeNs, std::int64_t deviceNs);
   void snapshotStreamStats(Session& session, bool closing);
   void handleLoss();
@@ -213,6 +223,7 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   bool haveLastMatch_ = false;  // capture thread only: the last answered firing
   std::int64_t lastMatchSentNs_ = 0;
   std::int64_t lastMatchDeviceNs_ = 0;
+  ClockJumpDetector clockWatch_;  // capture thread only
 
   std::chrono::steady_clock::time_point lastStatsSnapshot_{};
   std::array<std::uint64_t, kStatCount> statsBase_{};  // closed connections, capture thread
@@ -236,6 +247,9 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   std::atomic<std::uint64_t> connectionLost_{0};
   std::atomic<std::uint64_t> reconnects_{0};
   std::atomic<std::uint64_t> reconnectAttempts_{0};
+  std::atomic<std::uint64_t> clockJumps_{0};
+  std::atomic<std::uint64_t> clockJumpsBackward_{0};
+  std::atomic<std::uint64_t> lastClockJumpAbsMs_{0};
 };
 
 }  // namespace alignd

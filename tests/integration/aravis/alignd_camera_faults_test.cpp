@@ -14,6 +14,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -214,6 +215,117 @@ TEST_F(ShippedFakeGigeConfig, IncompleteFramesAreCountedReportedAndNeverAligned)
   EXPECT_EQ(summaryCount(1, "frames"), sets) << alignd_.out();
   EXPECT_EQ(summaryCount(1, "unmatched"), 0u) << alignd_.out();
   EXPECT_GT(summaryCount(0, "unmatched"), 0u) << alignd_.out();
+}
+
+// libfaketime's thread-safe preload library, where Debian's faketime package
+// puts it ("" when it is not installed).
+std::string libfaketime() {
+  for (const char* dir : {"/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib"}) {
+    const fs::path p = fs::path(dir) / "faketime" / "libfaketimeMT.so.1";
+    if (fs::exists(p)) return p.string();
+  }
+  return {};
+}
+
+// Writes libfaketime's offset file in one rename, so that the camera never
+// reads half of it.
+void setCameraClockOffset(const fs::path& file, const std::string& offset) {
+  const fs::path tmp = file.string() + ".new";
+  std::ofstream(tmp) << offset << "\n";
+  fs::rename(tmp, file);
+}
+
+// A camera whose clock jumps. Camera 1 runs under libfaketime (Debian's
+// faketime package), which moves the wall clock of that process only: the
+// fake camera stamps its frames with its wall clock, so its timestamps jump
+// by the offset written to the file, forwards and back again, while it keeps
+// streaming. The shipped config with the cameras in free run at 5 FPS: with a
+// software trigger the simulator (0.8.26) stops answering once its wall clock
+// steps back, which would test the reconnection instead. The steps are whole
+// frame periods (0.8 s), so both cameras keep exposing at the same instants
+// and a pair is still a pair; alignd counts each jump on that camera alone,
+// says so in the log, and goes on pairing by host time.
+TEST_F(ShippedFakeGigeConfig, ACameraClockThatJumpsIsCountedAndPairingGoesOn) {
+  const std::string preload = libfaketime();
+  ASSERT_FALSE(preload.empty()) << "libfaketimeMT.so.1 not found: tools/install-deps installs "
+                                   "the faketime package";
+  {
+    std::ifstream in(dir_ / "fake-gige.yaml");
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string software = "trigger: {mode: software, rate: 5}";
+    for (std::size_t at = text.find(software); at != std::string::npos;
+         at = text.find(software, at)) {
+      text.replace(at, software.size(), "trigger: {mode: free_run}\n      frame_rate: 5");
+    }
+    ASSERT_EQ(text.find("mode: software"), std::string::npos);
+    std::ofstream(dir_ / "fake-gige.yaml") << text;
+  }
+  const fs::path clockFile = dir_ / "camera1-clock-offset";
+  setCameraClockOffset(clockFile, "+0");
+  FakeCamera cam0(test::kAddress0, "ALIGND0");
+  FakeCamera cam1(test::kAddress1, "ALIGND1");
+  cam1.addEnvironment("LD_PRELOAD=" + preload);
+  cam1.addEnvironment("FAKETIME_TIMESTAMP_FILE=" + clockFile.string());
+  cam1.addEnvironment("FAKETIME_NO_CACHE=1");
+  cam1.addEnvironment("FAKETIME_DONT_FAKE_MONOTONIC=1");
+  ASSERT_TRUE(cam0.start());
+  ASSERT_TRUE(cam1.start());
+  ASSERT_TRUE(startAlignd());
+  ASSERT_TRUE(eventually([&] { return rows() >= 10 || !alignd_.running(); }, 90s)) << alignd_.err();
+  ASSERT_TRUE(alignd_.running()) << alignd_.err();
+
+  auto counter = [&](const json& st, int camera, const char* name) -> std::uint64_t {
+    const json& v = st["cameras"][camera]["source_counters"][name];
+    return v.is_number() ? v.get<std::uint64_t>() : 0;
+  };
+  json s;
+  // 0.8 s forwards...
+  setCameraClockOffset(clockFile, "+0.8");
+  ASSERT_TRUE(eventually(
+      [&] {
+        s = status();
+        return s.is_object() && counter(s, 1, "clock_jumps") >= 1;
+      },
+      60s))
+      << s.dump() << alignd_.err();
+  EXPECT_EQ(counter(s, 1, "clock_jumps_backward"), 0u) << s.dump();
+  EXPECT_NEAR(static_cast<double>(counter(s, 1, "last_clock_jump_abs_ms")), 800.0, 150.0)
+      << s.dump();
+  std::size_t before = rows();
+  ASSERT_TRUE(eventually([&] { return rows() >= before + 10 || !alignd_.running(); }, 90s))
+      << status().dump() << alignd_.err();
+  // ... and back.
+  setCameraClockOffset(clockFile, "+0");
+  ASSERT_TRUE(eventually(
+      [&] {
+        s = status();
+        return s.is_object() && counter(s, 1, "clock_jumps_backward") >= 1;
+      },
+      60s))
+      << s.dump() << alignd_.err();
+  EXPECT_NEAR(static_cast<double>(counter(s, 1, "last_clock_jump_abs_ms")), 800.0, 150.0)
+      << s.dump();
+  before = rows();
+  ASSERT_TRUE(eventually([&] { return rows() >= before + 10 || !alignd_.running(); }, 90s))
+      << status().dump() << alignd_.err();
+  ASSERT_TRUE(alignd_.running()) << alignd_.err();
+
+  s = status();
+  EXPECT_EQ(counter(s, 1, "clock_jumps"), 2u) << s.dump();
+  EXPECT_EQ(counter(s, 0, "clock_jumps"), 0u) << s.dump();
+  EXPECT_EQ(s["cameras"][1]["connected"], true) << s.dump();
+  EXPECT_NE(alignd_.err().find("aravis:127.0.0.2: the camera's clock jumped +0."),
+            std::string::npos)
+      << alignd_.err();
+  EXPECT_NE(alignd_.err().find("aravis:127.0.0.2: the camera's clock jumped -0."),
+            std::string::npos)
+      << alignd_.err();
+  // Every set still holds two frames of one instant. (In free run the
+  // simulator's frame intervals wander between 100 and 300 ms, so some frames
+  // find no partner with or without a jump: the unmatched count is not what
+  // is tested here; that pairs go on after each jump is.)
+  ASSERT_EQ(interrupt(), 0) << alignd_.out() << alignd_.err();
+  checkIndex(kPeriodNs);
 }
 
 // The `trigger:` section is built and opened before any camera: a chip that

@@ -171,6 +171,8 @@ class FakeCamera {
   FakeCamera(std::string address, std::string serial, int lostPerThousand = 0)
       : address_(std::move(address)), serial_(std::move(serial)), lost_(lostPerThousand) {}
   ~FakeCamera() { kill(SIGTERM); }
+  // Extra NAME=value entries for the process's environment (set before start()).
+  void addEnvironment(std::string entry) { extraEnv_.push_back(std::move(entry)); }
   FakeCamera(const FakeCamera&) = delete;
   FakeCamera& operator=(const FakeCamera&) = delete;
 
@@ -185,10 +187,14 @@ class FakeCamera {
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
+    std::vector<char*> envp;
+    for (char** e = environ; *e != nullptr; ++e) envp.push_back(*e);
+    for (auto& e : extraEnv_) envp.push_back(e.data());
+    envp.push_back(nullptr);
     posix_spawn_file_actions_t actions;
     posix_spawn_file_actions_init(&actions);
     posix_spawn_file_actions_addopen(&actions, 1, "/dev/null", O_WRONLY, 0);
-    const int rc = posix_spawn(&pid_, binary.c_str(), &actions, nullptr, argv.data(), environ);
+    const int rc = posix_spawn(&pid_, binary.c_str(), &actions, nullptr, argv.data(), envp.data());
     posix_spawn_file_actions_destroy(&actions);
     if (rc != 0) return ::testing::AssertionFailure() << "spawning " << binary << ": " << rc;
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
@@ -226,6 +232,7 @@ class FakeCamera {
   std::string address_;
   std::string serial_;
   int lost_;
+  std::vector<std::string> extraEnv_;
   pid_t pid_ = -1;
 };
 
