@@ -22,6 +22,14 @@ function(alignd_add_gtest name)
   target_compile_definitions(${name} PRIVATE
     ALIGND_SOURCE_DIR="${PROJECT_SOURCE_DIR}" ALIGND_BINARY_DIR="${PROJECT_BINARY_DIR}")
   alignd_set_warnings(${name})
+  # The test's own code is compiled at a lower level than the code under test
+  # (in the libraries it links, which keep the build's): test code is two
+  # thirds of the build's compile time. One test file here: 23 s at -O3, 12 s
+  # at -O1; in the ASan build 14 s at -O1, 8 s at -O0.
+  target_compile_options(${name} PRIVATE $<$<CONFIG:Release>:-O1>)
+  if(ALIGND_SANITIZE STREQUAL "address")
+    target_compile_options(${name} PRIVATE -O0)
+  endif()
   if(NOT ARG_TIMEOUT)
     set(ARG_TIMEOUT 300)
   endif()
