@@ -9,7 +9,7 @@ alignd_add_gtest(test_tracking
 # alignd-calibrate end to end on chessboards rendered by alignd-simulate.
 alignd_add_gtest(test_calibrate_tool
   SOURCES calibrate_tool_test.cpp
-  LIBS alignd::align opencv_imgproc opencv_imgcodecs
+  LIBS alignd::align alignd::test_support opencv_imgproc opencv_imgcodecs
   LABELS "integration"
   TIMEOUT 600)
 add_dependencies(test_calibrate_tool alignd-calibrate alignd-simulate)

@@ -16,6 +16,7 @@
 
 #include "daemon/align/calibration.h"
 #include "daemon/align/rig_aligner.h"
+#include "tests/support/process.h"
 
 namespace fs = std::filesystem;
 
@@ -23,7 +24,6 @@ namespace alignd {
 namespace {
 
 const std::string kBin = ALIGND_BINARY_DIR;
-const std::string kSimulate = kBin + "/tools/simulate/alignd-simulate";
 const std::string kCalibrate = kBin + "/tools/calibrate/alignd-calibrate";
 
 struct ProcessRun {
@@ -50,23 +50,26 @@ class CalibrateTool : public ::testing::Test {
                         ("alignd-calibrate-" + std::to_string(::getpid())));
     fs::create_directories(*dir_);
     // 14 chessboard pairs and one ground pair at 80 m, 960x768 (the board does not fit both views
-    // of a smaller crop).
-    const ProcessRun sim = run(kSimulate + " --out " + dir_->string() +
-                               " --frames 1 --altitude 80 --width 960 --height 768 --noise 1"
-                               " --chessboard-pairs 14");
-    ASSERT_EQ(sim.exitCode, 0) << sim.output;
+    // of a smaller crop). Made once per build directory and shared read-only by the test
+    // processes; what the tests write goes to dir_.
+    flight_ = new fs::path(
+        test::cachedFlight({"--frames", "1", "--altitude", "80", "--width", "960", "--height",
+                            "768", "--noise", "1", "--chessboard-pairs", "14"}));
   }
   static void TearDownTestSuite() {
     std::error_code ec;
     fs::remove_all(*dir_, ec);
     delete dir_;
+    delete flight_;
   }
   static std::string cam(int c) {
-    return (*dir_ / "chessboard" / ("cam" + std::to_string(c))).string();
+    return (*flight_ / "chessboard" / ("cam" + std::to_string(c))).string();
   }
   static fs::path* dir_;
+  static fs::path* flight_;
 };
 fs::path* CalibrateTool::dir_ = nullptr;
+fs::path* CalibrateTool::flight_ = nullptr;
 
 TEST_F(CalibrateTool, RecoversTheSimulatedRig) {
   const std::string out = (*dir_ / "cal.yml").string();
@@ -81,7 +84,7 @@ TEST_F(CalibrateTool, RecoversTheSimulatedRig) {
 
   Result<RigCalibration> got = loadCalibration(out);
   ASSERT_TRUE(got) << got.message();
-  Result<RigCalibration> truth = loadCalibration((*dir_ / "calibration.yml").string());
+  Result<RigCalibration> truth = loadCalibration((*flight_ / "calibration.yml").string());
   ASSERT_TRUE(truth) << truth.message();
   EXPECT_EQ(got->imageSize, truth->imageSize);
   const double baseline = cv::norm(got->T[1]);
@@ -100,7 +103,7 @@ TEST_F(CalibrateTool, RecoversTheSimulatedRig) {
   ASSERT_TRUE(maps);
   cv::Mat rect[2];
   for (int c = 0; c < 2; ++c) {
-    const cv::Mat raw = cv::imread((*dir_ / ("cam" + std::to_string(c)) / "000000.png").string(),
+    const cv::Mat raw = cv::imread((*flight_ / ("cam" + std::to_string(c)) / "000000.png").string(),
                                    cv::IMREAD_UNCHANGED);
     ASSERT_FALSE(raw.empty());
     rect[c].create(raw.size(), raw.type());
