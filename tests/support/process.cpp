@@ -47,6 +47,10 @@ bool Process::start(const std::vector<std::string>& argv, const std::filesystem:
     if (out < 0 || err < 0) _exit(126);
     dup2(out, 1);
     dup2(err, 2);
+    // Nothing else goes to the child: not these two, nor what the test runner
+    // left open in the test (ctest's log file). mmdebstrap's apt download
+    // failed with ctest's descriptor inherited.
+    close_range(3, ~0U, 0);
     sigset_t none;
     sigemptyset(&none);
     sigprocmask(SIG_SETMASK, &none, nullptr);
