@@ -23,10 +23,10 @@
 
 #include <spdlog/spdlog.h>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/core/clock.h"
+#include "daemon/storage/png_encoder.h"
 
 namespace alignd {
 
@@ -397,8 +397,8 @@ struct SessionWriter::Impl {
 
   std::vector<std::uint8_t> staging;  // 16-bit PGM byte swap, TIFF predictor, strides
   std::vector<std::uint8_t> tiffBuffer;
-  std::vector<uchar> encoded;  // PNG
-  std::vector<uchar> previewEncoded;
+  PngEncoder png;         // frames
+  PngEncoder previewPng;  // previews
   std::vector<char> row;
 
   Impl() {
@@ -530,12 +530,12 @@ struct SessionWriter::Impl {
         break;
       }
       case ImageFormat::kPng: {
-        if (!cv::imencode(".png", img, encoded, {cv::IMWRITE_PNG_COMPRESSION, options.pngLevel})) {
+        if (!png.encode(img, options.pngLevel)) {
           *encodeFailed = true;
           return EIO;
         }
-        parts[0] = encoded.data();
-        sizes[0] = encoded.size();
+        parts[0] = png.data();
+        sizes[0] = png.size();
         nParts = 1;
         break;
       }
@@ -691,7 +691,6 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   // With raw frames: the exact disparity (at most 24 characters) and a name per camera.
   im.row.resize(static_cast<std::size_t>(128 + options.cameras * (24 + 48) + 64 + 16 +
                                          (options.rawEnabled ? 32 + options.cameras * 48 : 0)));
-  im.encoded.reserve(4u << 20);
   const std::int64_t now = monotonicNs();
   im.lastCommitNs = now;
   w->refreshFreeSpace(now, true);
@@ -873,8 +872,9 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
         if (encodeFailed) {
           const ImageFormat f = isRaw ? opt.rawFormat : opt.format;
           return fail(set, err,
-                      std::string("cannot encode ") + (f == ImageFormat::kPng ? "PNG " : "TIFF ") +
-                          where());
+                      f == ImageFormat::kPng
+                          ? "cannot encode PNG " + where() + " (" + im.png.error() + ")"
+                          : "cannot encode TIFF " + where());
         }
         return fail(set, err, "cannot write " + where());
       }
@@ -999,12 +999,11 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
     std::snprintf(finalName, sizeof finalName, "overlay_%06llu.png", seq);
     std::snprintf(tmpName, sizeof tmpName, ".%s.tmp", finalName);
     int err = 0;
-    if (overlay.empty() ||
-        !cv::imencode(".png", overlay, im.previewEncoded, {cv::IMWRITE_PNG_COMPRESSION, 1})) {
+    if (overlay.empty() || !im.previewPng.encode(overlay, 1)) {
       err = EINVAL;
     } else {
-      const void* parts[1] = {im.previewEncoded.data()};
-      const std::size_t sizes[1] = {im.previewEncoded.size()};
+      const void* parts[1] = {im.previewPng.data()};
+      const std::size_t sizes[1] = {im.previewPng.size()};
       err = im.placeFile(im.previewFd, finalName, tmpName, parts, sizes, 1, false, counters_.syncs);
     }
     if (err == 0) {
@@ -1013,7 +1012,9 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
     } else {
       ++counters_.writeErrors;
       lastError_ = "storage: cannot write the preview '" +
-                   (dir_ / "previews" / finalName).string() + "': " + errnoText(err);
+                   (dir_ / "previews" / finalName).string() + "': " +
+                   (err == EINVAL && !im.previewPng.error().empty() ? im.previewPng.error()
+                                                                    : errnoText(err));
       if (isSpaceError(err)) {
         // The set is stored; the next one would not fit either.
         im.freeAtCheck = 0;

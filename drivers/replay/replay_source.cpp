@@ -19,11 +19,11 @@
 #include <utility>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "daemon/core/clock.h"
+#include "drivers/replay/pgm_reader.h"
+#include "drivers/replay/replay_decoder.h"
 
 namespace alignd {
 
@@ -135,68 +135,92 @@ Result<std::vector<std::int64_t>> readTimestampsCsv(const fs::path& path) {
   return out;
 }
 
-// Reads a binary PGM (P5) with maxval 255 (8-bit) or 65535 (16-bit) straight
-// into `dst`, which must already have its size and depth and be continuous:
-// no allocation, unlike cv::imread (about 50 per frame). False for anything
-// else (comments in the header, another maxval, a short file): the caller then
-// decodes with cv::imread, which reports what is wrong.
-bool readPgmInto(const fs::path& path, cv::Mat& dst) {
-  if (dst.empty() || !dst.isContinuous() || dst.channels() != 1 ||
-      (dst.depth() != CV_8U && dst.depth() != CV_16U)) {
-    return false;
-  }
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return false;
-  char head[64];
-  const ssize_t got = ::pread(fd, head, sizeof head, 0);
-  bool ok = got > 2 && head[0] == 'P' && head[1] == '5';
-  long fields[3] = {};
-  std::size_t pos = 2;
-  for (int k = 0; ok && k < 3; ++k) {
-    // Exactly one whitespace after maxval; any amount before each field.
-    while (pos < static_cast<std::size_t>(got) &&
-           std::isspace(static_cast<unsigned char>(head[pos]))) {
-      ++pos;
-    }
-    const auto [end, ec] = std::from_chars(head + pos, head + got, fields[k]);
-    ok = ec == std::errc() && end != head + pos && end < head + got &&
-         std::isspace(static_cast<unsigned char>(*end));
-    pos = static_cast<std::size_t>(end - head) + 1;
-  }
-  const bool wide = dst.depth() == CV_16U;
-  ok = ok && fields[0] == dst.cols && fields[1] == dst.rows && fields[2] == (wide ? 65535 : 255);
-  const std::size_t bytes = dst.total() * dst.elemSize();
-  std::size_t done = 0;
-  while (ok && done < bytes) {
-    const ssize_t n = ::pread(fd, dst.data + done, bytes - done, static_cast<off_t>(pos + done));
-    if (n < 0 && errno == EINTR) continue;
-    ok = n > 0;
-    if (ok) done += static_cast<std::size_t>(n);
-  }
-  ::close(fd);
-  if (ok && wide) {
-    // PGM stores 16-bit samples most significant byte first.
-    auto* p = reinterpret_cast<std::uint16_t*>(dst.data);
-    for (std::size_t k = 0; k < dst.total(); ++k) {
-      p[k] = static_cast<std::uint16_t>((p[k] >> 8) | (p[k] << 8));
-    }
-  }
-  return ok;
+bool hasPgmExtension(const fs::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return ext == ".pgm";
 }
 
 }  // namespace
 
-// Decoder state of one recording: either a video capture or a sorted file list.
+// Decoder state of one recording: either a video or a sorted file list. Binary
+// PGM is read here; video and every other image format go through the replay
+// decoder module, loaded the first time such an input comes.
 struct ReplaySource::Impl {
   bool isVideo = false;
   std::vector<fs::path> files;
-  cv::VideoCapture capture;
-  cv::Mat decoded;                       // the frame read ahead (as decoded: mono, BGR or BGRA)
+  const ReplayDecodeModule* decoder = nullptr;  // loaded by loadDecoder(); never unloaded
+  ReplayDecodeModule::Video video;
+  ReplayDecodeModule::ImageDecoder imageDecoder;
+  PgmReader pgm;
+  cv::Mat pgmFrame;  // owned, allocated once: PGM frames are read into it
+  cv::Mat otherPgm;  // a PGM of another size than the first (read only to say so)
+  // The frame read ahead (as decoded: mono, BGR or BGRA): pgmFrame, or a header
+  // onto the decoder module's memory (valid until its next read).
+  cv::Mat decoded;
+  std::string why;                       // why the last decodeFile() failed: "is truncated (...)"
   bool firstPending = false;             // video: frame 0 was read by open() and sits in `decoded`
   std::vector<std::int64_t> timestamps;  // empty: none recorded
   fs::path timestampsFile;
   std::int64_t epochNs = 0;
   std::string label;  // "replay '<path>'" for messages
+
+  Status loadDecoder() {
+    if (decoder != nullptr) return Status::ok();
+    auto m = ReplayDecodeModule::load();
+    if (!m) return m.status();
+    decoder = m.value();
+    return Status::ok();
+  }
+
+  // Decodes image `file` into `decoded`; false with `why` set when it cannot.
+  // `size`/`type`: those of the first frame (empty/-1 for the first frame itself).
+  bool decodeFile(const fs::path& file, cv::Size size, int type) {
+    switch (pgm.open(file.c_str())) {
+      case PgmReader::Kind::kPgm: {
+        cv::Mat* into = &pgmFrame;
+        const cv::Size got(pgm.width(), pgm.height());
+        if (type < 0 || (pgmFrame.empty() && got == size && pgm.cvType() == type)) {
+          pgmFrame.create(got, pgm.cvType());  // once: the first PGM of the recording
+        } else if (got != size || pgm.cvType() != type) {
+          otherPgm.create(got, pgm.cvType());  // the stream ends on it: size mismatch
+          into = &otherPgm;
+        }
+        if (!pgm.readInto(*into)) {
+          why = pgm.error();
+          return false;
+        }
+        decoded = *into;
+        return true;
+      }
+      case PgmReader::Kind::kBad:
+        why = pgm.error();
+        return false;
+      case PgmReader::Kind::kNotPnm:
+        if (hasPgmExtension(file)) {
+          why = "is not a PGM image (it does not begin with a Netpbm magic number)";
+          return false;
+        }
+        break;
+      case PgmReader::Kind::kOtherPnm:
+        break;
+    }
+    if (Status s = loadDecoder(); !s) {
+      why = "is not a binary PGM, and " + s.message();
+      return false;
+    }
+    if (!imageDecoder) imageDecoder = decoder->makeImageDecoder();
+    if (!imageDecoder) {
+      why = "cannot be decoded: out of memory for the image decoder";
+      return false;
+    }
+    if (!decoder->decodeImage(imageDecoder, file.c_str(), decoded)) {
+      why = "is missing, not an image or corrupt";
+      return false;
+    }
+    return true;
+  }
 };
 
 ReplaySource::ReplaySource(ReplayOptions options)
@@ -249,7 +273,7 @@ Status ReplaySource::open() {
     im.files.assign(options_.files.begin(), options_.files.end());
     frameCount_ = static_cast<std::int64_t>(im.files.size());
     firstName = im.files[0].string();
-    im.decoded = cv::imread(firstName, cv::IMREAD_UNCHANGED);
+    if (!im.decodeFile(im.files[0], {}, -1)) im.decoded.release();
   } else if (fs::is_directory(st)) {
     im.isVideo = false;
     for (fs::directory_iterator it(path, ec), end; !ec && it != end; it.increment(ec)) {
@@ -266,28 +290,26 @@ Status ReplaySource::open() {
     });
     frameCount_ = static_cast<std::int64_t>(im.files.size());
     firstName = im.files[0].string();
-    im.decoded = cv::imread(firstName, cv::IMREAD_UNCHANGED);
+    if (!im.decodeFile(im.files[0], {}, -1)) im.decoded.release();
     defaultCsv = path / "timestamps.csv";
   } else {
     im.isVideo = true;
-    if (!im.capture.open(options_.path, cv::CAP_FFMPEG)) {
-      return Status::error(im.label +
-                           ": OpenCV's FFmpeg backend cannot open it (not a video, unsupported "
-                           "codec, or a truncated MP4 without its index)");
-    }
-    const double count = im.capture.get(cv::CAP_PROP_FRAME_COUNT);
-    frameCount_ = count >= 1.0 ? static_cast<std::int64_t>(std::llround(count)) : -1;
-    videoFps = im.capture.get(cv::CAP_PROP_FPS);
+    if (Status s = im.loadDecoder(); !s) return Status::error(im.label + ": " + s.message());
+    auto video = im.decoder->openVideo(options_.path);
+    if (!video) return Status::error(im.label + ": " + video.message());
+    im.video = std::move(video).value();
+    im.decoder->videoInfo(im.video, &videoFps, &frameCount_);
     if (!std::isfinite(videoFps) || videoFps <= 0.0 || videoFps > 10000.0) videoFps = 0.0;
     firstName = "frame 0";
-    if (!im.capture.read(im.decoded)) im.decoded.release();
+    im.why = "not a readable image or corrupt";
+    if (!im.decoder->readVideo(im.video, im.decoded)) im.decoded.release();
     im.firstPending = true;
     defaultCsv = fs::path(options_.path + ".csv");
   }
 
   if (im.decoded.empty()) {
     return Status::error(im.label + ": cannot read the first frame ('" + firstName +
-                         "'): not a readable image or corrupt");
+                         "'): " + (im.why.empty() ? "not a readable image or corrupt" : im.why));
   }
   const int depth = im.decoded.depth();
   if (depth != CV_8U && depth != CV_16U) {
@@ -441,13 +463,16 @@ void ReplaySource::run(FrameSink* sink) {
         im.firstPending = false;
         haveFrame = !im.decoded.empty();
       } else {
-        haveFrame = im.capture.read(im.decoded) && !im.decoded.empty();
+        haveFrame = im.decoder->readVideo(im.video, im.decoded) && !im.decoded.empty();
       }
       if (!haveFrame && k > 0 && (frameCount_ < 0 || k >= frameCount_) &&
           pass + 1 < options_.loops) {
-        nextPass();  // play the video again from its first frame
-        haveFrame = im.capture.open(options_.path, cv::CAP_FFMPEG) && im.capture.read(im.decoded) &&
-                    !im.decoded.empty();
+        nextPass();            // play the video again from its first frame
+        im.decoded.release();  // a header onto the video about to be closed
+        auto again = im.decoder->openVideo(options_.path);
+        if (again) im.video = std::move(again).value();
+        haveFrame =
+            again.isOk() && im.decoder->readVideo(im.video, im.decoded) && !im.decoded.empty();
         if (!haveFrame) {
           endWith(
               im.label + ": cannot read its first frame again for loop " + std::to_string(pass + 1),
@@ -473,14 +498,10 @@ void ReplaySource::run(FrameSink* sink) {
         }
         nextPass();
       }
-      // Frame 0: decoded by open(). A PGM is read into the same buffer.
-      const fs::path& file = im.files[static_cast<std::size_t>(k)];
-      if (i > 0 && !readPgmInto(file, im.decoded)) {
-        im.decoded = cv::imread(file.string(), cv::IMREAD_UNCHANGED);
-      }
-      if (im.decoded.empty()) {
+      // Frame 0: decoded by open(). A PGM is read into the same buffer each time.
+      if (i > 0 && !im.decodeFile(im.files[static_cast<std::size_t>(k)], size_, type_)) {
         endWith(im.label + ": frame " + std::to_string(k) + ofCount + " unreadable: '" +
-                    fileName() + "' is missing, not an image or corrupt",
+                    fileName() + "' " + im.why,
                 true);
         return;
       }

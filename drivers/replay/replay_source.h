@@ -20,6 +20,9 @@ struct ReplayOptions {
   // (000000.png, 000001.png, ...). Hidden files and other extensions are ignored.
   // A video always yields 8-bit mono (OpenCV 4.6's FFmpeg backend decodes to 8-bit
   // BGR; the luma is taken from it): keep 16-bit recordings as image directories.
+  // Binary PGM is read by the source itself; videos and every other image format
+  // are decoded by the replay decoder module (replay_decoder.h), loaded on the
+  // first such input: without it they fail with an error naming its path.
   std::string path;
   // Optional per-frame timestamps: a CSV with a header row and a column
   // `timestamp_ns` (UTC nanoseconds), one row per frame. Empty: looks for

@@ -12,10 +12,12 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 get_filename_component(ALIGND_ROOT "${CMAKE_CURRENT_SOURCE_DIR}/../../.." ABSOLUTE)
 
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc calib3d)
 find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(TIFF REQUIRED)
+find_package(PNG REQUIRED)
+find_package(ZLIB REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
@@ -45,7 +47,8 @@ alignd_fuzzer(config_fuzzer
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../config_fuzzer.cpp
           ${ALIGND_ROOT}/daemon/app/daemon_config.cpp
           ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
-  LIBS yaml-cpp opencv_core opencv_imgproc opencv_imgcodecs TIFF::TIFF spdlog::spdlog)
+          ${ALIGND_ROOT}/daemon/storage/png_encoder.cpp
+  LIBS yaml-cpp opencv_core opencv_imgproc TIFF::TIFF PNG::PNG ZLIB::ZLIB spdlog::spdlog)
 
 alignd_fuzzer(calibration_fuzzer
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../calibration_fuzzer.cpp

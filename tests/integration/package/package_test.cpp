@@ -135,5 +135,47 @@ TEST_F(Package, InstalledIntoAThrowawayRootRunsAndItsUnitVerifies) {
   EXPECT_NE(bad.code, 0) << bad.out << bad.err;
 }
 
+// The replay decoder module ships in <libdir>/alignd/, and the installed alignd
+// finds it there (relative to its own directory): a PNG flight replays; with the
+// module removed the same replay is refused naming the path it looked at.
+TEST_F(Package, InstalledAligndLoadsItsReplayDecoderFromTheInstalledPath) {
+  const RunResult list = run({"/usr/bin/dpkg-deb", "-c", deb_});
+  ASSERT_EQ(list.code, 0) << list.err;
+  std::string modulePath;
+  std::istringstream lines(list.out);
+  for (std::string line; std::getline(lines, line);) {
+    const auto at = line.find("./usr/lib/");
+    if (at != std::string::npos && line.size() > at &&
+        line.ends_with("/alignd/alignd-replay-decode.so")) {
+      modulePath = line.substr(at + 1);  // "/usr/lib/<multiarch>/alignd/..."
+    }
+  }
+  ASSERT_FALSE(modulePath.empty()) << "no alignd/alignd-replay-decode.so under /usr/lib:\n"
+                                   << list.out;
+
+  TempDir root("alignd-pkgroot");
+  ASSERT_EQ(run({"/usr/bin/dpkg-deb", "-x", deb_, root.path().string()}).code, 0);
+  const fs::path flight =
+      test::cachedFlight({"--frames", "3", "--altitude", "80", "--width", "160", "--height", "128",
+                          "--supersample", "1", "--seed", "2", "--format", "png"});
+  auto replay = [&](const fs::path& out) {
+    return run({(root.path() / "usr/bin/alignd").string(), "replay", "--calibration",
+                (flight / "calibration.yml").string(), "--camera", (flight / "cam0").string(),
+                "--camera", (flight / "cam1").string(), "--out", out.string(), "--altitude", "80",
+                "--fast"});
+  };
+  TempDir out("alignd-pkgout");
+  const RunResult ok = replay(out.path() / "a");
+  EXPECT_EQ(ok.code, 0) << ok.out << ok.err;
+  EXPECT_NE(ok.out.find("sets: 3 paired"), std::string::npos) << ok.out;
+
+  const fs::path installed = root.path() / modulePath.substr(1);
+  ASSERT_TRUE(fs::remove(installed)) << installed;
+  const RunResult missing = replay(out.path() / "b");
+  EXPECT_EQ(missing.code, 2) << missing.out << missing.err;
+  EXPECT_NE(missing.err.find(installed.lexically_normal().string()), std::string::npos)
+      << missing.err;
+}
+
 }  // namespace
 }  // namespace alignd

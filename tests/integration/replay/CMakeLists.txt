@@ -31,3 +31,13 @@ alignd_add_gtest(test_realign_e2e
   LABELS "integration"
   TIMEOUT 600)
 add_dependencies(test_realign_e2e alignd alignd-simulate)
+
+# The replay decode module: alignd links neither imgcodecs nor videoio (readelf,
+# ldd); PGM replays without the module; video and PNG need it and name its path
+# when it cannot be loaded.
+alignd_add_gtest(test_replay_decoder_e2e
+  SOURCES replay_decoder_e2e_test.cpp
+  LIBS alignd::test_support
+  LABELS "integration"
+  TIMEOUT 600)
+add_dependencies(test_replay_decoder_e2e alignd alignd-simulate alignd_replay_decode)

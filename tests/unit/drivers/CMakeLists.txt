@@ -1,6 +1,6 @@
 # tests of drivers
 alignd_add_gtest(test_replay_source
-  SOURCES replay_source_test.cpp
+  SOURCES replay_source_test.cpp pgm_reader_test.cpp
   LIBS alignd::driver_replay opencv_imgcodecs opencv_imgproc opencv_videoio
   LABELS "unit;threads")
 

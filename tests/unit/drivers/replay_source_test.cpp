@@ -742,5 +742,94 @@ TEST_F(ReplayTest, LoopingAVideoReopensItForEachPass) {
   EXPECT_FALSE(sink->endError()) << sink->endReason();
 }
 
+// ---- the decoder module ----
+
+bool decoderModuleMapped() {
+  std::ifstream maps("/proc/self/maps");
+  std::string line;
+  while (std::getline(maps, line)) {
+    if (line.find("alignd-replay-decode.so") != std::string::npos) return true;
+  }
+  return false;
+}
+
+// PGM is read without the decoder module; the first PNG loads it. (The module
+// stays loaded for the life of the process: ctest runs each test in a process
+// of its own.)
+TEST_F(ReplayTest, PgmRecordingsNeverLoadTheDecoderModule) {
+  if (decoderModuleMapped()) GTEST_SKIP() << "an earlier test of this process loaded the module";
+  for (int type : {CV_8UC1, CV_16UC1}) {
+    const fs::path sub = dir_ / ("pgm" + std::to_string(type));
+    const auto images = writeImages(sub, 4, cv::Size(24, 16), type, "pgm");
+    ReplaySource src(fastOptions(sub));
+    ASSERT_TRUE(src.open().isOk()) << src.open().message();
+    auto sink = runToEnd(src);
+    expectSameFrames(sink->delivered(), images);
+    EXPECT_FALSE(sink->endError()) << sink->endReason();
+  }
+  EXPECT_FALSE(decoderModuleMapped());
+
+  const auto images = writeImages(dir_ / "png", 2, cv::Size(24, 16), CV_8UC1, "png");
+  ReplaySource src(fastOptions(dir_ / "png"));
+  ASSERT_TRUE(src.open().isOk()) << src.open().message();
+  EXPECT_TRUE(decoderModuleMapped()) << "a PNG recording loads it";
+  auto sink = runToEnd(src);
+  expectSameFrames(sink->delivered(), images);
+}
+
+TEST_F(ReplayTest, TruncatedPgmInTheMiddleEndsNamingTheFileAndTheShortfall) {
+  const auto images = writeImages(dir_ / "cut", 4, cv::Size(20, 10), CV_16UC1, "pgm");
+  const fs::path victim = dir_ / "cut" / "000002.pgm";
+  fs::resize_file(victim, fs::file_size(victim) - 100);
+  ReplaySource src(fastOptions(dir_ / "cut"));
+  ASSERT_TRUE(src.open().isOk());
+  auto sink = runToEnd(src);
+  EXPECT_TRUE(sink->endError());
+  EXPECT_NE(sink->endReason().find("000002.pgm"), std::string::npos) << sink->endReason();
+  EXPECT_NE(sink->endReason().find("truncated (300 of 400 pixel bytes)"), std::string::npos)
+      << sink->endReason();
+  expectSameFrames(sink->delivered(), {images.begin(), images.begin() + 2});
+}
+
+TEST_F(ReplayTest, PgmWithAnotherMaxvalAndAMixedDirectoryAreDecoded) {
+  // maxval 4095 (12-bit): left to OpenCV's decoder in the module, like before.
+  fs::create_directories(dir_ / "mixed");
+  cv::Mat a(4, 6, CV_16UC1);
+  cv::RNG(2).fill(a, cv::RNG::UNIFORM, 0, 4096);
+  {
+    std::ofstream out(dir_ / "mixed" / "000000.pgm", std::ios::binary);
+    out << "P5\n6 4\n4095\n";
+    for (int y = 0; y < a.rows; ++y) {
+      for (int x = 0; x < a.cols; ++x) {
+        const auto v = a.at<std::uint16_t>(y, x);
+        out.put(static_cast<char>(v >> 8)).put(static_cast<char>(v & 0xFF));
+      }
+    }
+  }
+  const cv::Mat b = noise({6, 4}, CV_16UC1, 3);
+  ASSERT_TRUE(cv::imwrite((dir_ / "mixed" / "000001.png").string(), b));
+  const cv::Mat c = noise({6, 4}, CV_16UC1, 4);
+  ASSERT_TRUE(cv::imwrite((dir_ / "mixed" / "000002.pgm").string(), c));
+  const cv::Mat first = cv::imread((dir_ / "mixed" / "000000.pgm").string(), cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(first.type(), CV_16UC1);
+  ReplaySource src(fastOptions(dir_ / "mixed"));
+  ASSERT_TRUE(src.open().isOk()) << src.open().message();
+  auto sink = runToEnd(src);
+  expectSameFrames(sink->delivered(), {first, b, c});
+  EXPECT_FALSE(sink->endError()) << sink->endReason();
+}
+
+TEST_F(ReplayTest, AFileNamedPgmThatIsNotOneIsRefusedNamingIt) {
+  writeImages(dir_ / "fake", 3, cv::Size(8, 8), CV_8UC1, "pgm");
+  std::ofstream(dir_ / "fake" / "000001.pgm", std::ios::trunc) << "GIF89a, not a PGM";
+  ReplaySource src(fastOptions(dir_ / "fake"));
+  ASSERT_TRUE(src.open().isOk());
+  auto sink = runToEnd(src);
+  EXPECT_TRUE(sink->endError());
+  EXPECT_NE(sink->endReason().find("000001.pgm' is not a PGM image"), std::string::npos)
+      << sink->endReason();
+  EXPECT_EQ(sink->delivered().size(), 1u);
+}
+
 }  // namespace
 }  // namespace alignd
