@@ -8,15 +8,18 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # alignd_add_gtest(<name> SOURCES ... LIBS ... LABELS ... [TIMEOUT s]
-#                  [RESOURCE_LOCK name])
+#                  [RESOURCE_LOCK name] [COST s])
 # RESOURCE_LOCK: the test cases never run at the same time as any other test
 # holding the same lock (ctest -j), e.g. those that cpack one build directory.
+# COST: about how long each test case runs (s); ctest -j starts the costliest
+# first, so that a long one does not begin last and hold the run up (a fresh
+# clone has no CTestCostData.txt to order by).
 # `alignd_threads_tests` builds just the tests labelled `threads` (and what
 # they run): the ThreadSanitizer stage of tools/test builds only that.
 add_custom_target(alignd_threads_tests)
 
 function(alignd_add_gtest name)
-  cmake_parse_arguments(ARG "" "TIMEOUT;RESOURCE_LOCK" "SOURCES;LIBS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "" "TIMEOUT;RESOURCE_LOCK;COST" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
@@ -41,7 +44,10 @@ function(alignd_add_gtest name)
   set(label_script "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
   set(extra_properties "")
   if(ARG_RESOURCE_LOCK)
-    set(extra_properties " RESOURCE_LOCK ${ARG_RESOURCE_LOCK}")
+    string(APPEND extra_properties " RESOURCE_LOCK ${ARG_RESOURCE_LOCK}")
+  endif()
+  if(ARG_COST)
+    string(APPEND extra_properties " COST ${ARG_COST}")
   endif()
   file(WRITE "${label_script}"
        "foreach(t IN LISTS ${name}_TESTS)\n"

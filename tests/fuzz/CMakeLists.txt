@@ -7,7 +7,9 @@ set(ALIGND_FUZZ_SECONDS 20 CACHE STRING "seconds per fuzzer in the ctest run")
 set(fuzz_script "${PROJECT_SOURCE_DIR}/tools/fuzz")
 set(fuzz_dir "${PROJECT_BINARY_DIR}/fuzz")
 add_test(NAME fuzz_build COMMAND "${fuzz_script}" --build-dir "${fuzz_dir}" --build-only)
-set_tests_properties(fuzz_build PROPERTIES LABELS "fuzz" FIXTURES_SETUP fuzzers TIMEOUT 900)
+# COST: started first by ctest -j, as its fuzz runs wait for it.
+set_tests_properties(fuzz_build PROPERTIES LABELS "fuzz" FIXTURES_SETUP fuzzers TIMEOUT 900
+                     COST 90)
 foreach(target config calibration request)
   add_test(NAME fuzz_${target}
            COMMAND "${fuzz_script}" --build-dir "${fuzz_dir}" --no-build

@@ -27,7 +27,8 @@ alignd_add_gtest(test_package_install
   LIBS alignd::test_support
   LABELS "package"
   TIMEOUT 1200
-  RESOURCE_LOCK alignd_package)
+  RESOURCE_LOCK alignd_package
+  COST 120)
 target_compile_definitions(test_package_install PRIVATE
   ALIGND_TEST_BUILD_DIR="${PROJECT_BINARY_DIR}"
   ALIGND_TEST_CPACK="${CMAKE_CPACK_COMMAND}"

@@ -16,5 +16,5 @@ if(TARGET alignd_driver_v4l2 AND TARGET alignd_driver_gpio)
                    --binary $<TARGET_FILE:vm_driver_test>
                    --work-dir ${PROJECT_BINARY_DIR}/vm-cache --timeout 600)
   set_tests_properties(vm_drivers PROPERTIES LABELS "integration;vm" SKIP_RETURN_CODE 77
-                       TIMEOUT 900)
+                       TIMEOUT 900 COST 40)
 endif()
