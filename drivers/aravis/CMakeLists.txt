@@ -2,7 +2,8 @@
 # trigger that fires a rig's cameras together. Built only when libaravis is
 # found (the top-level CMakeLists looks for it).
 if(TARGET PkgConfig::ARAVIS)
-  add_library(alignd_driver_aravis STATIC aravis_source.cpp software_trigger_group.cpp)
+  add_library(alignd_driver_aravis STATIC aravis_source.cpp software_trigger_group.cpp
+    trigger_matcher.cpp)
   add_library(alignd::driver_aravis ALIAS alignd_driver_aravis)
   target_link_libraries(alignd_driver_aravis
     PUBLIC alignd::core opencv_core Threads::Threads

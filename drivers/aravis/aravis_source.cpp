@@ -336,7 +336,7 @@ Status AravisSource::startStreaming(Session& session) {
   triggersConsumed_ = triggersPublished_.load(std::memory_order_acquire);
   triggersAnswered_.store(triggersConsumed_, std::memory_order_release);
   haveLastFrameId_ = false;
-  haveLastMatch_ = false;
+  matcher_.reset();
   clockWatch_.restart();
   arv_camera_start_acquisition(session.camera, &error);
   if (error != nullptr) return Status::error(name_ + ": AcquisitionStart: " + takeMessage(error));
@@ -552,7 +552,7 @@ void AravisSource::watchClock(std::int64_t deviceNs, std::int64_t receivedMonoto
   const std::int64_t jump = clockWatch_.observe(deviceNs, receivedMonotonicNs);
   if (jump == 0) return;
   // Camera time since the last answered firing no longer measures host time.
-  haveLastMatch_ = false;
+  matcher_.reset();
   clockJumps_.store(clockWatch_.jumps(), std::memory_order_relaxed);
   clockJumpsBackward_.store(clockWatch_.backward(), std::memory_order_relaxed);
   lastClockJumpAbsMs_.store(static_cast<std::uint64_t>(std::llabs(jump) / 1'000'000),
@@ -570,7 +570,7 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
     triggerSkipped_.fetch_add(published - kTriggerRing - triggersConsumed_,
                               std::memory_order_relaxed);
     triggersConsumed_ = published - kTriggerRing;
-    haveLastMatch_ = false;
+    matcher_.reset();
   }
   auto sentNs = [this](std::uint64_t n) {
     return triggerSentNs_[n % kTriggerRing].load(std::memory_order_relaxed);
@@ -582,28 +582,25 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
     triggerUnmatched_.fetch_add(1, std::memory_order_relaxed);
     return -1;
   }
-  // The first unanswered firing, unless the camera's clock says that firings
-  // were passed over since the last answered one: then the firing whose time
-  // since that one is closest to the device time since its frame.
-  std::uint64_t match = triggersConsumed_;
-  if (haveLastMatch_ && deviceNs > 0 && lastMatchDeviceNs_ > 0) {
-    const std::int64_t deviceDelta = deviceNs - lastMatchDeviceNs_;
-    std::int64_t best = std::numeric_limits<std::int64_t>::max();
-    for (std::uint64_t n = triggersConsumed_; n < end; ++n) {
-      const std::int64_t error = std::abs((sentNs(n) - lastMatchSentNs_) - deviceDelta);
-      if (error < best) {
-        best = error;
-        match = n;
-      }
-    }
+  std::array<std::int64_t, kTriggerRing> offered;
+  for (std::uint64_t n = triggersConsumed_; n < end; ++n)
+    offered[n - triggersConsumed_] = sentNs(n);
+  const TriggerMatcher::Choice choice =
+      matcher_.choose(offered.data(), static_cast<std::size_t>(end - triggersConsumed_),
+                      leaderRealtimeNs, deviceNs);
+  const std::uint64_t match = triggersConsumed_ + choice.index;
+  if (choice.reanchored) {
+    triggerReanchors_.store(matcher_.reanchors(), std::memory_order_relaxed);
+    spdlog::warn(
+        "{}: frames kept answering older firings than the camera's clock says; matched "
+        "again from firing {} (re-anchor {})",
+        name_, triggerRing_[match % kTriggerRing].load(std::memory_order_relaxed),
+        matcher_.reanchors());
   }
   if (match > triggersConsumed_) {
     triggerSkipped_.fetch_add(match - triggersConsumed_, std::memory_order_relaxed);
   }
   const std::int64_t id = triggerRing_[match % kTriggerRing].load(std::memory_order_relaxed);
-  haveLastMatch_ = true;
-  lastMatchSentNs_ = sentNs(match);
-  lastMatchDeviceNs_ = deviceNs;
   triggersConsumed_ = match + 1;
   triggersAnswered_.store(triggersConsumed_, std::memory_order_release);
   return id;
@@ -726,6 +723,7 @@ SourceCounters AravisSource::counters() const {
       {"frame_id_resets", get(frameIdResets_)},
       {"trigger_unmatched", get(triggerUnmatched_)},
       {"trigger_skipped", get(triggerSkipped_)},
+      {"trigger_reanchors", get(triggerReanchors_)},
       {"triggers_sent", get(triggersSent_)},
       {"trigger_failures", get(triggerFailures_)},
       {"connected", connected() ? 1u : 0u},

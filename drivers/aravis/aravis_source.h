@@ -14,6 +14,7 @@
 #include "daemon/core/clock_jump.h"
 #include "daemon/core/status.h"
 #include "drivers/aravis/software_trigger_group.h"
+#include "drivers/aravis/trigger_matcher.h"
 #include "drivers/frame_source.h"
 
 namespace alignd {
@@ -91,16 +92,15 @@ struct AravisOptions {
 // Trigger ids (software trigger): the source keeps, per camera, the ids of the
 // firings sent to it and the host time (CLOCK_REALTIME) just before each was
 // sent. A frame answers a firing sent before its leader packet arrived
-// (causality) that no earlier frame answered: the first such firing, unless
-// the camera's own clock shows that firings were passed over (the camera
-// ignored a trigger while busy, or a frame was lost whole) — then the firing
-// whose time since the previously answered firing is closest to the device
-// time since the previous frame. So one ignored trigger costs one frame, not
-// the ids of every later frame; and a slow first frame (more than a period
-// after its trigger) still gets its own id. Firings passed over are counted
-// in trigger_skipped; a frame with no firing before it gets -1
-// (trigger_unmatched). A failed buffer answers its firing too. Frames of other
-// trigger modes have triggerId -1.
+// (causality) that no earlier frame answered; TriggerMatcher (see there)
+// chooses which: the first such firing for a stream's first frame, then the
+// one the camera's own clock points to, so one ignored trigger costs one frame,
+// not the ids of every later frame, and a slow first frame (more than a period
+// after its trigger) still gets its own id; a stream that started behind (its
+// first firings never answered) is matched again within a few frames
+// (trigger_reanchors). Firings passed over are counted in trigger_skipped; a
+// frame with no firing before it gets -1 (trigger_unmatched). A failed buffer
+// answers its firing too. Frames of other trigger modes have triggerId -1.
 //
 // Loss and reconnection: the camera is lost when Aravis emits control-lost
 // (from its heartbeat thread, about 6 s after the camera stops answering: 1 s
@@ -138,12 +138,11 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   // Keys: frames, dropped_no_buffer, dropped_format_mismatch,
   // drop_missing_packets, drop_timeout, drop_size_mismatch, drop_aborted,
   // drop_wrong_packet_id, drop_other_status, frame_id_gaps, frame_id_resets,
-  // trigger_unmatched, trigger_skipped, triggers_sent, trigger_failures, connected,
-  // connection_lost, reconnects, reconnect_attempts, and the Aravis stream
-  // statistics summed over connections: stream_completed_buffers,
-  // stream_failures, stream_underruns, stream_timeouts, stream_missing_frames,
-  // stream_received_packets, stream_missing_packets, stream_resend_requests,
-  // stream_resent_packets.
+  // trigger_unmatched, trigger_skipped, trigger_reanchors, triggers_sent, trigger_failures,
+  // connected, connection_lost, reconnects, reconnect_attempts, and the Aravis stream statistics
+  // summed over connections: stream_completed_buffers, stream_failures, stream_underruns,
+  // stream_timeouts, stream_missing_frames, stream_received_packets, stream_missing_packets,
+  // stream_resend_requests, stream_resent_packets.
   SourceCounters counters() const override;
 
   // Whether the camera answers and streams (false while lost/reconnecting).
@@ -220,9 +219,7 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   bool haveLastFrameId_ = false;  // capture thread only
   std::uint64_t lastFrameId_ = 0;
   std::uint64_t unwrappedFrameId_ = 0;
-  bool haveLastMatch_ = false;  // capture thread only: the last answered firing
-  std::int64_t lastMatchSentNs_ = 0;
-  std::int64_t lastMatchDeviceNs_ = 0;
+  TriggerMatcher matcher_;        // capture thread only
   ClockJumpDetector clockWatch_;  // capture thread only
 
   std::chrono::steady_clock::time_point lastStatsSnapshot_{};
@@ -242,6 +239,7 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   std::atomic<std::uint64_t> frameIdResets_{0};
   std::atomic<std::uint64_t> triggerUnmatched_{0};
   std::atomic<std::uint64_t> triggerSkipped_{0};
+  std::atomic<std::uint64_t> triggerReanchors_{0};
   std::atomic<std::uint64_t> triggersSent_{0};
   std::atomic<std::uint64_t> triggerFailures_{0};
   std::atomic<std::uint64_t> connectionLost_{0};

@@ -22,6 +22,43 @@ SoftwareTriggerGroup::SoftwareTriggerGroup(double rateHz)
 
 SoftwareTriggerGroup::~SoftwareTriggerGroup() {
   stop();
+  for (auto& member : members_) stopMember(*member);
+}
+
+void SoftwareTriggerGroup::stopMember(Member& member) {
+  {
+    std::lock_guard lock(member.mutex);
+    member.stop = true;
+  }
+  member.wake.notify_all();
+  if (member.thread.joinable()) member.thread.join();  // after the send in progress
+}
+
+void SoftwareTriggerGroup::send(Member& member) {
+  std::unique_lock lock(member.mutex);
+  for (;;) {
+    member.wake.wait(lock, [&] { return member.stop || member.pending >= 0; });
+    // A firing handed out before the stop is still sent: every camera of the
+    // rig then ends on the same trigger id.
+    if (member.pending < 0) return;
+    const std::int64_t id = member.pending;
+    member.pending = -1;
+    member.busy = true;
+    lock.unlock();
+    switch (member.target->fireSoftwareTrigger(id)) {
+      case SoftwareTriggerTarget::FireResult::kSent:
+        sends_.fetch_add(1, std::memory_order_relaxed);
+        break;
+      case SoftwareTriggerTarget::FireResult::kSkipped:
+        skips_.fetch_add(1, std::memory_order_relaxed);
+        break;
+      case SoftwareTriggerTarget::FireResult::kFailed:
+        sendFailures_.fetch_add(1, std::memory_order_relaxed);
+        break;
+    }
+    lock.lock();
+    member.busy = false;
+  }
 }
 
 Status SoftwareTriggerGroup::start() {
@@ -71,8 +108,15 @@ void SoftwareTriggerGroup::join(SoftwareTriggerTarget* target) {
   std::size_t members = 0;
   {
     std::lock_guard lock(membersMutex_);
-    if (std::find(members_.begin(), members_.end(), target) == members_.end()) {
-      members_.push_back(target);
+    const bool known = std::any_of(members_.begin(), members_.end(),
+                                   [&](const auto& m) { return m->target == target; });
+    if (!known) {
+      auto member = std::make_unique<Member>();
+      member->target = target;
+      Member* raw = member.get();
+      member->thread = std::thread([this, raw] { send(*raw); });
+      pthread_setname_np(member->thread.native_handle(), "alignd-swtrig-tx");
+      members_.push_back(std::move(member));
     }
     members = members_.size();
   }
@@ -83,9 +127,17 @@ void SoftwareTriggerGroup::join(SoftwareTriggerTarget* target) {
 
 void SoftwareTriggerGroup::leave(SoftwareTriggerTarget* target) {
   std::lock_guard control(controlMutex_);
-  stopLocked();  // outside membersMutex_: the thread holds it while firing
-  std::lock_guard lock(membersMutex_);
-  members_.erase(std::remove(members_.begin(), members_.end(), target), members_.end());
+  stopLocked();  // no firing handed out after this
+  std::unique_ptr<Member> gone;
+  {
+    std::lock_guard lock(membersMutex_);
+    auto it = std::find_if(members_.begin(), members_.end(),
+                           [&](const auto& m) { return m->target == target; });
+    if (it == members_.end()) return;
+    gone = std::move(*it);
+    members_.erase(it);
+  }
+  stopMember(*gone);  // waits for its send in progress
 }
 
 SourceCounters SoftwareTriggerGroup::counters() const {
@@ -95,6 +147,7 @@ SourceCounters SoftwareTriggerGroup::counters() const {
       {"sends", sends_.load(std::memory_order_relaxed)},
       {"skips", skips_.load(std::memory_order_relaxed)},
       {"send_failures", sendFailures_.load(std::memory_order_relaxed)},
+      {"member_busy", memberBusy_.load(std::memory_order_relaxed)},
   };
 }
 
@@ -109,18 +162,16 @@ void SoftwareTriggerGroup::run() {
     {
       std::lock_guard membersLock(membersMutex_);
       const std::int64_t id = nextTriggerId_.fetch_add(1, std::memory_order_relaxed);
-      for (SoftwareTriggerTarget* member : members_) {
-        switch (member->fireSoftwareTrigger(id)) {
-          case SoftwareTriggerTarget::FireResult::kSent:
-            sends_.fetch_add(1, std::memory_order_relaxed);
-            break;
-          case SoftwareTriggerTarget::FireResult::kSkipped:
-            skips_.fetch_add(1, std::memory_order_relaxed);
-            break;
-          case SoftwareTriggerTarget::FireResult::kFailed:
-            sendFailures_.fetch_add(1, std::memory_order_relaxed);
-            break;
+      for (auto& member : members_) {
+        {
+          std::lock_guard lock(member->mutex);
+          if (member->busy || member->pending >= 0) {
+            memberBusy_.fetch_add(1, std::memory_order_relaxed);
+            continue;
+          }
+          member->pending = id;
         }
+        member->wake.notify_one();
       }
       firings_.fetch_add(1, std::memory_order_relaxed);
     }

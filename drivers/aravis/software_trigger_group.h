@@ -3,6 +3,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <memory>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -32,11 +33,16 @@ class SoftwareTriggerTarget {
 // Each period the group's thread wakes at an absolute CLOCK_MONOTONIC
 // deadline (std::condition_variable::wait_until on steady_clock, which
 // libstdc++ implements with pthread_cond_clockwait(CLOCK_MONOTONIC)), so the
-// rate does not drift with the time spent triggering, and sends the trigger
-// to each member back to back in the order they joined. When a firing takes
-// longer than a period (a camera that no longer answers blocks its command
-// until the GVCP timeout) the missed periods are skipped, not made up, and
-// counted in "overruns"; trigger ids stay consecutive per firing.
+// rate does not drift with the time spent triggering, and hands the firing's
+// id to every member's own sender thread, which sends the command. The
+// members' commands go out side by side, and a camera that no longer answers
+// (its command blocks until the GVCP timeout, about 2.5 s) holds up only its
+// own sender: the rest of the rig is fired on time. A member still sending an
+// earlier firing when the next one comes does not get it (counted in
+// "member_busy"); its frame for that id does not exist, and the other
+// cameras' frames of that id go unmatched. When the group's own thread falls
+// behind by whole periods they are skipped, not made up, and counted in
+// "overruns"; trigger ids stay consecutive per firing.
 //
 // A rig's group is complete when every camera expected of it (expect(), once
 // per camera when the config is read) has joined: join() then starts the
@@ -47,12 +53,14 @@ class SoftwareTriggerTarget {
 //
 // Thread safety: start/stop/join/leave/expect from the control thread(s)
 // (sources join in start() and leave in stop()); they are serialised by a
-// mutex of their own. leave() waits for a firing in progress to finish, so a
-// target may be destroyed once leave() returned. counters() from any thread.
+// mutex of their own. leave() waits for the member's send in progress to
+// finish, so a target may be destroyed once leave() returned. counters() from
+// any thread.
 //
 // Ownership: members are borrowed; the group must outlive its members' time
 // in it (AravisSource holds it by shared_ptr). The group owns its thread and
-// joins it in stop() / the destructor.
+// joins it in stop() / the destructor, and one sender thread per member,
+// joined in leave() / the destructor.
 class SoftwareTriggerGroup {
  public:
   explicit SoftwareTriggerGroup(double rateHz);
@@ -77,11 +85,24 @@ class SoftwareTriggerGroup {
   double rateHz() const { return rateHz_; }
   std::int64_t periodNs() const { return periodNs_; }
   // "firings", "overruns", "sends", "skips" (member not streaming),
-  // "send_failures".
+  // "send_failures", "member_busy" (member still sending the firing before).
   SourceCounters counters() const;
 
  private:
+  // One member and its sender thread. pending/busy/stop under mutex.
+  struct Member {
+    SoftwareTriggerTarget* target = nullptr;
+    std::mutex mutex;
+    std::condition_variable wake;
+    std::int64_t pending = -1;  // the id to send next, -1: none
+    bool busy = false;          // a send in progress
+    bool stop = false;
+    std::thread thread;
+  };
+
   void run();
+  void send(Member& member);
+  static void stopMember(Member& member);
   Status startLocked();
   void stopLocked();
 
@@ -91,8 +112,8 @@ class SoftwareTriggerGroup {
   std::mutex controlMutex_;  // serialises start/stop/join/leave/expect
   int expected_ = 0;         // under controlMutex_
 
-  std::mutex membersMutex_;  // held by the thread for the length of one firing
-  std::vector<SoftwareTriggerTarget*> members_;
+  std::mutex membersMutex_;  // held by the thread while it hands out one firing
+  std::vector<std::unique_ptr<Member>> members_;
   std::atomic<bool> running_{false};
 
   std::mutex stateMutex_;
@@ -106,6 +127,7 @@ class SoftwareTriggerGroup {
   std::atomic<std::uint64_t> sends_{0};
   std::atomic<std::uint64_t> skips_{0};
   std::atomic<std::uint64_t> sendFailures_{0};
+  std::atomic<std::uint64_t> memberBusy_{0};
 };
 
 }  // namespace alignd

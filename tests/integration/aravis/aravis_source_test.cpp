@@ -392,9 +392,13 @@ TEST(AravisSource, ALostCameraReconnectsWhileTheOtherKeepsStreaming) {
   AravisSource& lost = aravis(rig.sources[1]);
   ASSERT_TRUE(eventually([&] { return rig.recorder.count(1) >= 5; }, 30s));
 
+  const std::size_t atUnplug = rig.recorder.count(0);
   cam1.kill(SIGKILL);  // unplugged
   ASSERT_TRUE(eventually([&] { return !lost.connected(); }, 30s));
   EXPECT_EQ(counter(lost, "connection_lost"), 1u);
+  // Until it was found lost (its trigger command went unanswered through the
+  // GVCP retries, about 2.5 s: 25 firings) the other camera was fired on.
+  EXPECT_GE(rig.recorder.count(0), atUnplug + 5);
   // The other camera keeps streaming while this one is away.
   const std::size_t before = rig.recorder.count(0);
   const std::size_t lostFrames = rig.recorder.count(1);

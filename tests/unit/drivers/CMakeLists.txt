@@ -19,3 +19,16 @@ if(TARGET alignd_driver_v4l2)
     target_compile_definitions(test_v4l2_gpio PRIVATE ALIGND_HAVE_GPIO_DRIVER=1)
   endif()
 endif()
+
+# Which software-trigger firing a frame answers (pure logic, no camera), and
+# the group that fires a rig's cameras (its threads, also under TSan).
+if(TARGET alignd_driver_aravis)
+  alignd_add_gtest(test_trigger_matcher
+    SOURCES trigger_matcher_test.cpp
+    LIBS alignd::driver_aravis
+    LABELS "unit")
+  alignd_add_gtest(test_software_trigger_group
+    SOURCES software_trigger_group_test.cpp
+    LIBS alignd::driver_aravis
+    LABELS "unit;threads")
+endif()

@@ -1,0 +1,157 @@
+// SoftwareTriggerGroup with in-process targets in place of cameras: each
+// records the ids it was asked to send, and one can be made to block in its
+// send the way a GigE camera that went away blocks its TriggerSoftware command
+// until the GVCP timeout. (The real cameras are in
+// tests/integration/aravis; here the group's threads alone, also under TSan.)
+#include "drivers/aravis/software_trigger_group.h"
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+namespace alignd {
+namespace {
+
+using namespace std::chrono_literals;
+
+class RecordingTarget final : public SoftwareTriggerTarget {
+ public:
+  FireResult fireSoftwareTrigger(std::int64_t triggerId) override {
+    std::unique_lock lock(mutex_);
+    ids_.push_back(triggerId);
+    changed_.notify_all();
+    if (blockOn_ >= 0 && triggerId == blockOn_) {
+      blocked_ = true;
+      changed_.notify_all();
+      changed_.wait(lock, [&] { return released_; });
+      blocked_ = false;
+      returned_ = true;
+    }
+    return FireResult::kSent;
+  }
+  void blockOn(std::int64_t id) {
+    std::lock_guard lock(mutex_);
+    blockOn_ = id;
+  }
+  void release() {
+    std::lock_guard lock(mutex_);
+    released_ = true;
+    changed_.notify_all();
+  }
+  bool waitBlocked() {
+    std::unique_lock lock(mutex_);
+    return changed_.wait_for(lock, 30s, [&] { return blocked_; });
+  }
+  bool waitIds(std::size_t n) {
+    std::unique_lock lock(mutex_);
+    return changed_.wait_for(lock, 60s, [&] { return ids_.size() >= n; });
+  }
+  std::vector<std::int64_t> ids() const {
+    std::lock_guard lock(mutex_);
+    return ids_;
+  }
+  bool returned() const {
+    std::lock_guard lock(mutex_);
+    return returned_;
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  std::condition_variable changed_;
+  std::vector<std::int64_t> ids_;
+  std::int64_t blockOn_ = -1;
+  bool blocked_ = false;
+  bool released_ = false;
+  bool returned_ = false;
+};
+
+bool consecutive(const std::vector<std::int64_t>& ids) {
+  for (std::size_t i = 1; i < ids.size(); ++i) {
+    if (ids[i] != ids[i - 1] + 1) return false;
+  }
+  return true;
+}
+
+std::uint64_t counter(const SoftwareTriggerGroup& group, const std::string& key) {
+  for (const auto& [k, v] : group.counters()) {
+    if (k == key) return v;
+  }
+  ADD_FAILURE() << "no counter " << key;
+  return 0;
+}
+
+TEST(SoftwareTriggerGroup, StartsWhenTheRigIsCompleteAndFiresEveryMemberWithEachId) {
+  SoftwareTriggerGroup group(10.0);
+  RecordingTarget a;
+  RecordingTarget b;
+  group.expect();
+  group.expect();
+  group.join(&a);
+  EXPECT_FALSE(group.running());
+  group.join(&b);
+  EXPECT_TRUE(group.running());
+  ASSERT_TRUE(a.waitIds(10));
+  ASSERT_TRUE(b.waitIds(10));
+  group.leave(&a);
+  group.leave(&b);
+  const auto idsA = a.ids();
+  const auto idsB = b.ids();
+  EXPECT_EQ(idsA.front(), 0);
+  EXPECT_TRUE(consecutive(idsA));
+  EXPECT_EQ(idsA, idsB);
+  EXPECT_EQ(counter(group, "member_busy"), 0u);
+}
+
+TEST(SoftwareTriggerGroup, AMemberBlockedInItsSendHoldsUpOnlyItself) {
+  SoftwareTriggerGroup group(10.0);
+  RecordingTarget healthy;
+  RecordingTarget gone;
+  gone.blockOn(5);  // a camera unplugged after firing 4: its command hangs
+  group.expect();
+  group.expect();
+  group.join(&healthy);
+  group.join(&gone);
+  ASSERT_TRUE(gone.waitBlocked());
+  const std::size_t atBlock = healthy.ids().size();
+  // The other camera is fired on: 15 more firings while the first one hangs.
+  ASSERT_TRUE(healthy.waitIds(atBlock + 15));
+  EXPECT_EQ(gone.ids().back(), 5);  // nothing more while it is stuck
+  gone.release();
+  ASSERT_TRUE(gone.waitIds(gone.ids().size() + 3));
+  group.leave(&healthy);
+  group.leave(&gone);
+  // Each firing went to each member or past it (counted), and only past the
+  // stuck one: the other got every firing.
+  const std::uint64_t firings = counter(group, "firings");
+  const std::uint64_t busy = counter(group, "member_busy");
+  EXPECT_EQ(healthy.ids().size(), firings);
+  EXPECT_TRUE(consecutive(healthy.ids()));
+  EXPECT_EQ(busy, 2 * firings - healthy.ids().size() - gone.ids().size());
+  EXPECT_GE(busy, 15u);
+  EXPECT_FALSE(consecutive(gone.ids()));
+}
+
+TEST(SoftwareTriggerGroup, LeaveWaitsForTheSendInProgress) {
+  SoftwareTriggerGroup group(50.0);
+  RecordingTarget target;
+  target.blockOn(2);
+  group.expect();
+  group.join(&target);
+  ASSERT_TRUE(target.waitBlocked());
+  std::thread releaser([&] {
+    std::this_thread::sleep_for(200ms);
+    target.release();
+  });
+  group.leave(&target);  // must not return while the target is inside its send
+  EXPECT_TRUE(target.returned());
+  releaser.join();
+  EXPECT_FALSE(group.running());
+}
+
+}  // namespace
+}  // namespace alignd
