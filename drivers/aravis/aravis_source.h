@@ -117,8 +117,9 @@ struct AravisOptions {
 // already sent, so that every camera of the rig ends on the same trigger id.
 //
 // Thread safety: as FrameSource. Threads involved: the control thread
-// (open/start/stop), the capture thread (owned), the trigger group's thread
-// (fireSoftwareTrigger), Aravis' stream and heartbeat threads (internal).
+// (open/start/stop), the capture thread (owned), this camera's sender thread
+// of the trigger group (fireSoftwareTrigger), Aravis' stream and heartbeat
+// threads (internal).
 // counters() and connected() from any thread.
 class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
  public:
