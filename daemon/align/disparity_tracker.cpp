@@ -306,6 +306,32 @@ void DisparityTracker::reset(double disparityPx) {
   requested_ = disparityPx;
 }
 
+void DisparityTracker::observeSwapLatency(std::int64_t latencyNs) {
+  if (latencyNs < 0) return;  // a set older than the measurement: not this request's
+  latenciesS_[latencyNext_] = static_cast<double>(latencyNs) * 1e-9;
+  latencyNext_ = (latencyNext_ + 1) % kLatencyWindow;
+  latencyCount_ = std::min(latencyCount_ + 1, kLatencyWindow);
+}
+
+double DisparityTracker::swapLatencyS() const {
+  if (latencyCount_ == 0) return -1.0;
+  // Insertion sort of at most kLatencyWindow values.
+  std::array<double, kLatencyWindow> sorted{};
+  const std::size_t n = latencyCount_;
+  for (std::size_t i = 0; i < n; ++i) {
+    std::size_t j = i;
+    for (; j > 0 && sorted[j - 1] > latenciesS_[i]; --j) sorted[j] = sorted[j - 1];
+    sorted[j] = latenciesS_[i];
+  }
+  return n % 2 == 1 ? sorted[n / 2] : 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]);
+}
+
+double DisparityTracker::horizonS() const {
+  const double interval = filter_.intervalS();
+  const double latency = latencyCount_ > 0 ? swapLatencyS() : 0.5 * interval;
+  return latency + options_.predictIntervals * interval;
+}
+
 // Phase correlation of two tiles: the shift s with b(x) ~ a(x - s), from the
 // peak of the inverse transform of the whitened cross-power spectrum, located
 // to sub-pixel by the 3x3 centroid around it. *energy: the correlation mass in
@@ -556,7 +582,7 @@ DisparityTracker::Update DisparityTracker::update(const cv::Mat& reference, cons
   if (u.measurement.valid) u.inlier = filter_.push(u.measurement.disparityPx, timestampNs);
   u.filterReady = filter_.ready();
   u.trendPxPerS = filter_.trendPxPerS();
-  u.filteredPx = filter_.value() + u.trendPxPerS * options_.predictIntervals * filter_.intervalS();
+  u.filteredPx = filter_.value() + u.trendPxPerS * horizonS();
   if (u.filterReady && std::abs(u.filteredPx - requested_) > options_.thresholdPx) {
     requested_ = u.filteredPx;
     u.changed = true;

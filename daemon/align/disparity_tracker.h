@@ -1,5 +1,7 @@
 #pragma once
 
+#include <array>
+
 #include <cstdint>
 #include <vector>
 
@@ -30,10 +32,13 @@ struct TrackerOptions {
   double maxClimbRateMps = 20.0;  // fastest climb or descent of the platform (m/s)
   double focalBaselinePxM = 0.0;  // f·B of the camera pair; set by the owner from the
                                   // calibration (RigAligner::disparityForAltitude(1)), not config
-  // The disparity asked for is the filter's trend predicted this many
-  // measuring intervals past the measurement: new maps come into use after
-  // the measurement, not at it. 0: no prediction.
-  double predictIntervals = 1.0;
+  // The disparity asked for is the filter's trend predicted to when the new
+  // maps come into use — the measured swap latency (observeSwapLatency: from
+  // the measured set to the first set aligned with the maps it asked for,
+  // in the sets' own time, so a backlog counts; half a measuring interval
+  // until one is measured) — plus this many measuring intervals: the maps are
+  // then in use for about one interval, and 0.5 aims at its middle.
+  double predictIntervals = 0.5;
   double thresholdPx = 0.1;  // report a new disparity when the filter moved this far
   bool fitPlane = false;     // also fit d(x, y) = a + b·x + c·y over the ground tiles
 };
@@ -190,8 +195,8 @@ class DisparityTracker {
     DisparityMeasurement measurement;
     bool inlier = false;       // the filter kept the measurement
     bool filterReady = false;  // filteredPx is meaningful
-    // The filtered disparity predicted along the trend to when new maps come
-    // into use (predictIntervals measuring intervals past this measurement).
+    // The filtered disparity predicted along the trend horizonS() past this
+    // measurement.
     double filteredPx = 0.0;
     double trendPxPerS = 0.0;     // the filter's trend (0: none)
     bool changed = false;         // rebuild the maps with newDisparityPx
@@ -205,6 +210,16 @@ class DisparityTracker {
 
   // The disparity last asked for (initially initialDisparityPx).
   double requested() const { return requested_; }
+  // How long after its measured set a request's maps came into use (ns of
+  // the sets' timestamps). The median of the last kLatencyWindow is used.
+  void observeSwapLatency(std::int64_t latencyNs);
+  static constexpr std::size_t kLatencyWindow = 5;
+  // How far past a measurement the request aims (s): the swap latency (its
+  // median, or half a measuring interval while none was observed) plus
+  // predictIntervals measuring intervals.
+  double horizonS() const;
+  // The median observed swap latency (s), or -1 while none was observed.
+  double swapLatencyS() const;
   // Forget history (e.g. after the disparity source changed), start at d.
   void reset(double disparityPx);
   const TrackerOptions& options() const { return options_; }
@@ -225,6 +240,9 @@ class DisparityTracker {
   double perPixel_;      // |shiftPerPixel|
   DisparityFilter filter_;
   double requested_;
+  std::array<double, kLatencyWindow> latenciesS_{};
+  std::size_t latencyCount_ = 0;
+  std::size_t latencyNext_ = 0;
 
   // Pre-sized work buffers.
   cv::Mat fullRef_, fullOther_;  // CV_32F, imageSize

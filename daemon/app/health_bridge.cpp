@@ -352,6 +352,7 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
                   s.tracker.valid > 0 ? json(s.tracker.lastMeasuredPx) : json(nullptr)},
                  {"ground_tiles", s.tracker.lastGroundTiles},
                  {"requested_px", s.tracker.requestedPx},
+                 {"swap_latency_ms", s.tracker.swapLatencyMs},
                  {"cost_ms", percentiles(s.tracker.cost)}}
           : json(nullptr);
   // Per-set SSIM over the valid overlap: the rolling summary (null: disabled).

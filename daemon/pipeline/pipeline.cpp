@@ -459,12 +459,20 @@ void Pipeline::measureQuality(const FrameSet& aligned, const cv::Rect& overlap, 
 }
 
 void Pipeline::trackDisparity(const FrameSet& aligned, const cv::Rect& overlap) {
-  if (trackers_.empty() || !trackers_[0].due(aligned.seq)) return;
-  const std::int64_t t0 = monotonicNs();
+  if (trackers_.empty()) return;
   const double inUse = aligned.disparityPx;  // of the maps that made the set
   const std::int64_t ts = aligned.frames[0]->info.timestampNs != 0
                               ? aligned.frames[0]->info.timestampNs
                               : aligned.firstCaptureMonoNs;
+  // The first set made with the maps last asked for: how long they took to
+  // come into use, which is how far ahead the next request predicts.
+  if (swapPending_ && std::fabs(inUse - swapPendingPx_) < 1e-9) {
+    swapPending_ = false;
+    for (DisparityTracker& tracker : trackers_) tracker.observeSwapLatency(ts - swapPendingTs_);
+    tSwapLatencyMs_.store(trackers_[0].swapLatencyS() * 1e3, std::memory_order_relaxed);
+  }
+  if (!trackers_[0].due(aligned.seq)) return;
+  const std::int64_t t0 = monotonicNs();
   bool changed = false;
   std::array<double, kMaxCameras> ready{};
   int readyCount = 0;
@@ -497,6 +505,9 @@ void Pipeline::trackDisparity(const FrameSet& aligned, const cv::Rect& overlap) 
   if (setDisparity(px, DisparitySource::kTracked)) {
     tChanges_.fetch_add(1, std::memory_order_relaxed);
     tRequested_.store(px, std::memory_order_relaxed);
+    swapPending_ = true;  // a later request replaces an earlier one not yet in use
+    swapPendingPx_ = px;
+    swapPendingTs_ = ts;
   }
 }
 
@@ -761,6 +772,7 @@ PipelineSnapshot Pipeline::snapshot() const {
   s.tracker.lastMeasuredPx = tMeasured_.load(std::memory_order_relaxed);
   s.tracker.lastGroundTiles = tGroundTiles_.load(std::memory_order_relaxed);
   s.tracker.requestedPx = tRequested_.load(std::memory_order_relaxed);
+  s.tracker.swapLatencyMs = tSwapLatencyMs_.load(std::memory_order_relaxed);
   s.tracker.cost = trackerTime_.summary();
   s.latency = latency_.summary();
   s.startedMonoNs = startedMonoNs_;

@@ -137,7 +137,11 @@ struct PipelineSnapshot {
     double filteredPx = 0.0;      // camera 1's filtered estimate (when filterReady)
     double lastMeasuredPx = 0.0;  // camera 1's last valid measurement
     int lastGroundTiles = 0;
-    double requestedPx = 0.0;     // the disparity last asked for
+    double requestedPx = 0.0;  // the disparity last asked for
+    // Median time from a measured set to the first set aligned with the maps
+    // it asked for (the sets' own time; the tracker predicts this far), -1
+    // while none was seen.
+    double swapLatencyMs = -1.0;
     LatencyWindow::Summary cost;  // quality-thread time per measured set
   } tracker;
   LatencyWindow::Summary latency;  // capture (host receive) -> all files written
@@ -315,6 +319,12 @@ class Pipeline {
   std::atomic<std::uint64_t> tMeasurements_{0}, tValid_{0}, tInliers_{0}, tChanges_{0};
   std::atomic<bool> tReady_{false};
   std::atomic<double> tFiltered_{0.0}, tMeasured_{0.0}, tRequested_{0.0};
+  std::atomic<double> tSwapLatencyMs_{-1.0};
+  // The tracked request whose maps have not been seen in a set yet (quality
+  // thread only): its disparity and the timestamp of the set it measured.
+  bool swapPending_ = false;
+  double swapPendingPx_ = 0.0;
+  std::int64_t swapPendingTs_ = 0;
   std::atomic<int> tGroundTiles_{0};
   LatencyWindow trackerTime_;
   double trackerBasePx_ = 0.0;  // disparity of the last set the trackers saw

@@ -2,7 +2,7 @@
 # synthetic textures shifted by exact sub-pixel amounts and on pairs rendered
 # by the flight simulator through the real fused maps.
 alignd_add_gtest(test_tracking
-  SOURCES disparity_tracker_test.cpp quality_test.cpp
+  SOURCES disparity_tracker_test.cpp quality_test.cpp swap_latency_test.cpp
   LIBS alignd::tracking alignd::align alignd::sim opencv_imgproc
   LABELS "unit")
 
