@@ -3,9 +3,11 @@
 #include <fcntl.h>
 #include <signal.h>
 #include <stdlib.h>
+#include <sys/file.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <fstream>
 #include <functional>
 #include <sstream>
@@ -113,18 +115,53 @@ std::string simulate() {
   return binary("tools/simulate/alignd-simulate");
 }
 
+namespace {
+
+// An exclusive flock(2) on a file, released when closed (also when the
+// process dies, so an interrupted run never leaves a flight locked).
+class FileLock {
+ public:
+  explicit FileLock(const std::filesystem::path& path)
+      : fd_(::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644)) {
+    if (fd_ < 0) throw std::runtime_error(path.string() + ": cannot open the lock file");
+    while (::flock(fd_, LOCK_EX) != 0) {
+      if (errno != EINTR) {
+        ::close(fd_);
+        throw std::runtime_error(path.string() + ": cannot lock");
+      }
+    }
+  }
+  ~FileLock() { ::close(fd_); }
+  FileLock(const FileLock&) = delete;
+  FileLock& operator=(const FileLock&) = delete;
+
+ private:
+  int fd_;
+};
+
+}  // namespace
+
+std::filesystem::path flightCacheRoot() {
+  const char* shared = std::getenv("ALIGND_TEST_FLIGHTS");
+  if (shared != nullptr && *shared != '\0') return shared;
+  return std::filesystem::path(ALIGND_BINARY_DIR) / "test-flights";
+}
+
 std::filesystem::path cachedFlight(const std::vector<std::string>& simulatorArgs) {
   std::string key;
   for (const auto& a : simulatorArgs) key += a + " ";
   const std::size_t hash = std::hash<std::string>{}(key);
-  const std::filesystem::path dir =
-      std::filesystem::path(ALIGND_BINARY_DIR) / "test-flights" / std::to_string(hash);
+  const std::filesystem::path dir = flightCacheRoot() / std::to_string(hash);
+  if (std::filesystem::exists(dir / "complete")) return dir;
+  std::filesystem::create_directories(dir.parent_path());
+  // Test processes that need the same flight at the same time (ctest -j) wait
+  // for the one that renders it instead of rendering it too.
+  const FileLock lock(dir.string() + ".lock");
   if (std::filesystem::exists(dir / "complete")) return dir;
   std::error_code ec;
   std::filesystem::remove_all(dir, ec);
-  std::filesystem::create_directories(dir.parent_path());
-  // Build in a temporary directory, then rename: a concurrent or interrupted
-  // run never sees a half-made flight.
+  // Build in a temporary directory, then rename: an interrupted run never
+  // leaves a half-made flight under the final name.
   const std::filesystem::path tmp = dir.string() + ".tmp-" + std::to_string(getpid());
   std::filesystem::remove_all(tmp, ec);
   std::vector<std::string> argv = {simulate(), "--out", tmp.string()};

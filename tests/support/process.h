@@ -69,8 +69,16 @@ std::string simulate();  // tools/simulate/alignd-simulate
 // A synthetic flight made by alignd-simulate with the given arguments, cached
 // under the build directory by a key derived from them (so a test binary
 // makes it once and a rerun reuses it). Aborts the test (FAIL) if the
-// simulator fails. Returns the flight directory.
+// simulator fails. Returns the flight directory. Concurrent test processes
+// asking for the same flight wait for the one rendering it.
 std::filesystem::path cachedFlight(const std::vector<std::string>& simulatorArgs);
+
+// Where cachedFlight keeps its flights: test-flights in the build directory,
+// or the directory in ALIGND_TEST_FLIGHTS when that is set. The simulator is
+// deterministic, so builds of one source tree can share it (a sanitizer build
+// then replays the flights the release build rendered, instead of rendering
+// them again with an instrumented simulator).
+std::filesystem::path flightCacheRoot();
 
 std::string readFile(const std::filesystem::path& path);
 

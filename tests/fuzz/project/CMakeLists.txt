@@ -22,17 +22,36 @@ find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
+# -O1 and line tables only (what ASan's and libFuzzer's stack traces print):
+# the build is part of the test suite, so it compiles no more than the
+# fuzzers run, as fast as the instrumentation allows. NDEBUG as in the
+# release build (RelWithDebInfo's -O2 -g left out).
+set(CMAKE_CXX_FLAGS_RELWITHDEBINFO "-DNDEBUG")
 set(FUZZ_FLAGS -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
-    -fno-omit-frame-pointer -g -O1)
+    -fno-omit-frame-pointer -gline-tables-only -O1)
 set(FUZZ_LINK -fsanitize=fuzzer,address,undefined)
+find_package(Threads REQUIRED)
 
-# daemon/core whole (what the parsers call there changes as the code grows).
-file(GLOB core_sources CONFIGURE_DEPENDS ${ALIGND_ROOT}/daemon/core/*.cpp)
-add_library(fuzz_core STATIC ${core_sources})
+# What the config parser calls in daemon/core: the YAML reader, the CPU list
+# and thread role names (realtime), the disparity source names (frame_set).
+# A link error names what is missing when the parser calls more.
+add_library(fuzz_core STATIC ${ALIGND_ROOT}/daemon/core/yaml_reader.cpp
+                             ${ALIGND_ROOT}/daemon/core/realtime.cpp
+                             ${ALIGND_ROOT}/daemon/core/frame_set.cpp)
 target_include_directories(fuzz_core PUBLIC ${ALIGND_ROOT})
 target_compile_options(fuzz_core PRIVATE ${FUZZ_FLAGS})
-find_package(Threads REQUIRED)
 target_link_libraries(fuzz_core PUBLIC yaml-cpp opencv_core Threads::Threads)
+
+# The storage code the config parser reaches only for its format, codec and
+# fsync names (parseImageFormat, parseTiffCodec, parseFsyncPolicy), with the
+# PNG encoder it links: instrumented too, at -O0 (the writer itself is not
+# fuzzed, and at -O1 it is the longest file to build).
+add_library(fuzz_storage STATIC ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
+                                ${ALIGND_ROOT}/daemon/storage/png_encoder.cpp)
+target_include_directories(fuzz_storage PUBLIC ${ALIGND_ROOT})
+target_compile_options(fuzz_storage PRIVATE ${FUZZ_FLAGS} -O0)
+target_link_libraries(fuzz_storage PUBLIC opencv_core opencv_imgproc TIFF::TIFF PNG::PNG
+                                          ZLIB::ZLIB spdlog::spdlog fuzz_core)
 
 function(alignd_fuzzer name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
@@ -40,15 +59,13 @@ function(alignd_fuzzer name)
   target_include_directories(${name} PRIVATE ${ALIGND_ROOT})
   target_compile_options(${name} PRIVATE ${FUZZ_FLAGS} -Wall -Wextra)
   target_link_options(${name} PRIVATE ${FUZZ_LINK})
-  target_link_libraries(${name} PRIVATE ${ARG_LIBS} fuzz_core)
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS})
 endfunction()
 
 alignd_fuzzer(config_fuzzer
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../config_fuzzer.cpp
           ${ALIGND_ROOT}/daemon/app/daemon_config.cpp
-          ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
-          ${ALIGND_ROOT}/daemon/storage/png_encoder.cpp
-  LIBS yaml-cpp opencv_core opencv_imgproc TIFF::TIFF PNG::PNG ZLIB::ZLIB spdlog::spdlog)
+  LIBS fuzz_storage fuzz_core yaml-cpp)
 
 alignd_fuzzer(calibration_fuzzer
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../calibration_fuzzer.cpp
@@ -58,4 +75,4 @@ alignd_fuzzer(calibration_fuzzer
 alignd_fuzzer(request_fuzzer
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../request_fuzzer.cpp
           ${ALIGND_ROOT}/daemon/health/health_server.cpp
-  LIBS nlohmann_json::nlohmann_json spdlog::spdlog)
+  LIBS nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)

@@ -1,10 +1,11 @@
 // The method comparison on a small version of the benchmark dataset (640x512,
-// 3 pairs per altitude, a 100-frame climbing flight over flat ground): the
+// 2 flat pairs per altitude, a 100-frame climbing flight over flat ground): the
 // real tools/method-comparison script renders it with alignd-simulate and
 // runs alignd-compare, alignd replay --disparity auto and alignd-eval. This
 // test reads their CSV output and checks the end-point-error claims, which do
 // not depend on the machine; the timing claims are the script's own (it
-// prints them) and are not judged here.
+// prints them) and are not judged here. No pairs over trees: only the SSIM
+// claims (not judged here) use them, and each costs a render.
 
 #include <gtest/gtest.h>
 
@@ -83,8 +84,8 @@ TEST(MethodComparison, EndPointErrorClaimsHoldOnASmallBenchmark) {
   test::TempDir dir("alignd-method-comparison");
   const test::RunResult r =
       test::run({ALIGND_METHOD_COMPARISON, "--build-dir", ALIGND_BINARY_DIR, "--out",
-                 dir.path().string(), "--width", "640", "--height", "512", "--per-altitude", "3",
-                 "--tree-pairs", "1", "--climb-frames", "100", "--climb-trees", "0", "--skip-ecc"},
+                 dir.path().string(), "--width", "640", "--height", "512", "--per-altitude", "2",
+                 "--tree-pairs", "0", "--climb-frames", "100", "--climb-trees", "0", "--skip-ecc"},
                 std::chrono::minutes(18));
   // 0: every claim held; 1: a claim failed (the timing and SSIM ones are not
   // this test's to judge); anything else: the script did not finish.

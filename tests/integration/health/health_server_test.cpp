@@ -13,6 +13,7 @@
 #include <random>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -446,39 +447,57 @@ TEST_F(HealthServerTest, AllAbuseAtOnceWhileAWellBehavedClientIsServed) {
   WellBehavedClient good(options_.socketPath);
   ASSERT_EQ(good.connectErr(), 0);
   std::atomic<bool> stop{false};
+  // Each abuser marks its kind of abuse as under way once it has done it.
+  std::atomic<int> underWay{0};
   std::vector<std::thread> abusers;
   abusers.emplace_back([&] {  // overlong lines
+    bool counted = false;
     while (!stop) {
       LineClient c;
       if (c.connect(options_.socketPath) != 0) continue;
       c.sendAll(std::string(64 * 1024, 'x'));
+      if (!std::exchange(counted, true)) underWay++;
     }
   });
   abusers.emplace_back([&] {  // never reads
+    bool counted = false;
     while (!stop) {
       LineClient c;
       if (c.connect(options_.socketPath) != 0) continue;
       for (int i = 0; i < 5000 && !stop && c.request("status"); ++i) {
+        if (!std::exchange(counted, true)) underWay++;
       }
     }
   });
   abusers.emplace_back([&] {  // connection churn beyond the limit
+    bool counted = false;
     while (!stop) {
       std::vector<LineClient> burst(40);
       for (auto& c : burst) c.connect(options_.socketPath);
+      if (!std::exchange(counted, true)) underWay++;
     }
   });
   abusers.emplace_back([&] {  // garbage, half-lines, abrupt closes
     std::mt19937 rng(99);
+    bool counted = false;
     while (!stop) {
       LineClient c;
       if (c.connect(options_.socketPath) != 0) continue;
       std::string junk(static_cast<std::size_t>(rng() % 2000), '\0');
       for (auto& ch : junk) ch = static_cast<char>(rng());
       c.sendAll(junk);
+      if (!std::exchange(counted, true)) underWay++;
     }
   });
-  good.finish(200);
+  // Every kind of abuse is going on while the good client's next 50 requests
+  // are answered (and it goes on until they are).
+  const auto abuseDeadline =
+      std::chrono::steady_clock::now() + std::chrono::milliseconds(test::kWaitMs);
+  while (underWay.load() < 4 && std::chrono::steady_clock::now() < abuseDeadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  EXPECT_EQ(underWay.load(), 4) << "not every abuser got going";
+  good.finish(50);
   stop = true;
   for (auto& t : abusers) t.join();
   EXPECT_EQ(good.failures(), 0);

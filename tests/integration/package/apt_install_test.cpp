@@ -4,11 +4,12 @@
 // Recommends other than systemd left out), so apt must find every library the
 // binaries need through the package's Depends; then `alignd --version` runs in that root, every
 // packaged binary has all its libraries, postinst has made the user, and `systemd-analyze verify`
-// accepts the installed unit. A second root gets the same package with one library dropped from
-// Depends: the binaries must then miss it, which shows the check can fail. Needs root (chroot,
-// mount namespace) and Debian's archive; skips naming the reason otherwise. The base root and the
-// downloaded packages are kept in the build directory, so a rerun downloads
-// nothing but the package lists.
+// accepts the installed unit. Then, in the same root (one root install for both cases: making it
+// is the long part), alignd and that library are purged and the same package with the library
+// dropped from Depends is installed by apt: the binaries must then miss it, which shows the check
+// can fail. Needs root (chroot, mount namespace) and Debian's archive; skips naming the reason
+// otherwise. The base root and the downloaded packages are kept in the build directory, so a
+// rerun downloads nothing but the package lists.
 #include <unistd.h>
 
 #include <gtest/gtest.h>
@@ -142,50 +143,64 @@ class AptInstall : public ::testing::Test {
   static inline std::string skip_;
 };
 
-TEST_F(AptInstall, InAFreshDebianRootTheDaemonRunsAndTheUnitVerifies) {
-  TempDir root("alignd-aptroot");
-  const RunResult i = installInFreshRoot(root.path(), deb_, true);
-  if (!skip_.empty()) GTEST_SKIP() << skip_;
-  ASSERT_EQ(i.code, 0) << i.out << i.err;
-
-  EXPECT_EQ(missingLibraries(root.path()), "");
-  const RunResult v = inRoot(root.path(), "/usr/bin/alignd --version");
-  ASSERT_EQ(v.code, 0) << v.out << v.err;
-  EXPECT_EQ(v.out.rfind("alignd " ALIGND_TEST_VERSION " (git ", 0), 0u) << v.out;
-  for (const char* lib : {"\nOpenCV ", "\nAravis ", "\nlibgpiod "}) {
-    EXPECT_NE(v.out.find(lib), std::string::npos) << lib << " missing:\n" << v.out;
-  }
-  // postinst made the service user (systemd-sysusers).
-  const RunResult user = inRoot(root.path(), "getent passwd alignd");
-  EXPECT_EQ(user.code, 0) << user.out << user.err;
-  const RunResult status = inRoot(root.path(), "dpkg-query -W -f='${Status}' alignd");
-  EXPECT_EQ(status.out, "install ok installed");
-
-  const RunResult ok =
-      run({"/usr/bin/systemd-analyze", "verify", "--man=no", "--root=" + root.path().string(),
-           "/usr/lib/systemd/system/alignd.service"});
-  EXPECT_EQ(ok.code, 0) << ok.out << ok.err;
-}
-
-TEST_F(AptInstall, APackageMissingADependencyLeavesTheBinariesWithoutALibrary) {
-  // The same package with libyaml-cpp0.7 (the config parser; nothing else in
-  // Depends pulls it in) removed from Depends.
-  TempDir work("alignd-aptbad");
-  const fs::path tree = work / "tree";
-  const fs::path bad = work / "alignd-bad.deb";
-  const RunResult r =
-      sh("dpkg-deb -R " + quote(deb_) + " " + quote(tree) +
-         " && sed -i -E 's/, libyaml-cpp0\\.7 \\([^)]*\\)//' " + quote(tree / "DEBIAN/control") +
-         " && ! grep -q libyaml-cpp " + quote(tree / "DEBIAN/control") + " && dpkg-deb -b " +
-         quote(tree) + " " + quote(bad) + " >/dev/null");
-  ASSERT_EQ(r.code, 0) << r.out << r.err;
+// One test for both cases: the missing-dependency case reuses the root of the
+// first (ctest runs each TEST in a process of its own, so two tests would make
+// two roots).
+TEST_F(AptInstall, InAFreshDebianRootTheDaemonRunsAndWithoutADependencyItsLibraryIsMissing) {
+  TempDir work("alignd-aptroot");
   const fs::path root = work / "root";
   fs::create_directories(root);
-  const RunResult i = installInFreshRoot(root, bad, false);
+  const RunResult i = installInFreshRoot(root, deb_, true);
   if (!skip_.empty()) GTEST_SKIP() << skip_;
   ASSERT_EQ(i.code, 0) << i.out << i.err;
-  EXPECT_NE(missingLibraries(root).find("libyaml-cpp.so.0.7 => not found"), std::string::npos);
-  EXPECT_NE(inRoot(root, "/usr/bin/alignd --version").code, 0);
+
+  {
+    SCOPED_TRACE("the package as built, installed by apt-get with systemd");
+    EXPECT_EQ(missingLibraries(root), "");
+    const RunResult v = inRoot(root, "/usr/bin/alignd --version");
+    ASSERT_EQ(v.code, 0) << v.out << v.err;
+    EXPECT_EQ(v.out.rfind("alignd " ALIGND_TEST_VERSION " (git ", 0), 0u) << v.out;
+    for (const char* lib : {"\nOpenCV ", "\nAravis ", "\nlibgpiod "}) {
+      EXPECT_NE(v.out.find(lib), std::string::npos) << lib << " missing:\n" << v.out;
+    }
+    // postinst made the service user (systemd-sysusers).
+    const RunResult user = inRoot(root, "getent passwd alignd");
+    EXPECT_EQ(user.code, 0) << user.out << user.err;
+    const RunResult status = inRoot(root, "dpkg-query -W -f='${Status}' alignd");
+    EXPECT_EQ(status.out, "install ok installed");
+
+    const RunResult ok = run({"/usr/bin/systemd-analyze", "verify", "--man=no",
+                              "--root=" + root.string(), "/usr/lib/systemd/system/alignd.service"});
+    EXPECT_EQ(ok.code, 0) << ok.out << ok.err;
+  }
+
+  {
+    SCOPED_TRACE("the same package without libyaml-cpp0.7 in Depends");
+    // libyaml-cpp0.7 is the config parser's; nothing else in Depends pulls it in.
+    const fs::path tree = work / "tree";
+    const fs::path bad = work / "alignd-bad.deb";
+    const RunResult r =
+        sh("dpkg-deb -R " + quote(deb_) + " " + quote(tree) +
+           " && sed -i -E 's/, libyaml-cpp0\\.7 \\([^)]*\\)//' " + quote(tree / "DEBIAN/control") +
+           " && ! grep -q libyaml-cpp " + quote(tree / "DEBIAN/control") +
+           " && dpkg-deb -Zgzip -z1 -b " + quote(tree) + " " + quote(bad) + " >/dev/null && cp " +
+           quote(bad) + " " + quote(root / "tmp/alignd-bad.deb"));
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+    // The root as apt left it, less alignd and the library (purged by apt-get,
+    // which takes alignd with it as it depends on the library).
+    const RunResult p = inRoot(root, "apt-get purge -y -q libyaml-cpp0.7 2>&1");
+    ASSERT_EQ(p.code, 0) << p.out << p.err;
+    ASSERT_NE(inRoot(root, "dpkg-query -W -f='${Status}' alignd").out, "install ok installed");
+    ASSERT_NE(inRoot(root, "dpkg-query -W -f='${Status}' libyaml-cpp0.7").out,
+              "install ok installed");
+    const RunResult b = inRoot(root,
+                               "apt-get install -y -q --no-install-recommends "
+                               "-o Dpkg::Options::=--force-unsafe-io /tmp/alignd-bad.deb 2>&1");
+    ASSERT_EQ(b.code, 0) << b.out << b.err;
+    EXPECT_EQ(inRoot(root, "dpkg-query -W -f='${Status}' alignd").out, "install ok installed");
+    EXPECT_NE(missingLibraries(root).find("libyaml-cpp.so.0.7 => not found"), std::string::npos);
+    EXPECT_NE(inRoot(root, "/usr/bin/alignd --version").code, 0);
+  }
 }
 
 }  // namespace

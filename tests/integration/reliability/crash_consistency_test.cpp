@@ -7,12 +7,14 @@
 #include <signal.h>
 
 #include <chrono>
+#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <random>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "tests/integration/reliability/reliability_support.h"
@@ -35,6 +37,19 @@ fs::path flight() {
       {"--frames", std::to_string(kFrames), "--altitude", "80", "--width", std::to_string(kWidth),
        "--height", std::to_string(kHeight), "--supersample", "1", "--seed", "11"});
   return dir;
+}
+
+// Path (relative to `dir`) -> size and modification time of every regular
+// file under it: after each kill, a change to an earlier session is caught by
+// this (cheap) listing; the bytes of every earlier session are compared once,
+// after the last run.
+std::map<std::string, std::pair<std::uintmax_t, fs::file_time_type>> listing(const fs::path& dir) {
+  std::map<std::string, std::pair<std::uintmax_t, fs::file_time_type>> files;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    if (!e.is_regular_file()) continue;
+    files[fs::relative(e.path(), dir).string()] = {e.file_size(), e.last_write_time()};
+  }
+  return files;
 }
 
 std::vector<std::string> replayArgs(const fs::path& out, const std::string& fsync) {
@@ -66,6 +81,7 @@ TEST(CrashConsistency, SigkillAtRandomMomentsLeavesEverySessionReadableAndUntouc
   TempDir out("alignd-crash");
   TempDir logs("alignd-crash-logs");
   std::map<fs::path, std::map<std::string, std::string>> before;  // earlier sessions' bytes
+  std::map<fs::path, std::map<std::string, std::pair<std::uintmax_t, fs::file_time_type>>> listed;
   std::size_t totalRows = 0, killedWithRows = 0;
   for (int i = 0; i < kKills; ++i) {
     const int delayMs = killAfterMs(rng);
@@ -91,11 +107,13 @@ TEST(CrashConsistency, SigkillAtRandomMomentsLeavesEverySessionReadableAndUntouc
       totalRows += c.rows;
       killedWithRows += c.rows > 0 ? 1 : 0;
       before[s] = test::snapshot(s);
+      listed[s] = listing(s);
     }
-    // The earlier sessions are byte for byte what they were.
-    for (const auto& [s, files] : before) {
+    // The earlier sessions' files are what they were (sizes and times here,
+    // bytes after the last run).
+    for (const auto& [s, files] : listed) {
       if (sessionsBefore.count(s) == 0) continue;
-      EXPECT_EQ(test::snapshot(s), files) << s << " changed after a later start";
+      EXPECT_EQ(listing(s), files) << s << " changed after a later start";
     }
   }
   // The kills landed during recording, not only before the first set.

@@ -25,10 +25,13 @@ using test::TempDir;
 
 constexpr int kFrames = 6;
 
+// One ray per pixel (the flights here): alignd-eval measures against the
+// ground truth's geometry, and the tracker settles on the same ground as on a
+// supersampled rendering.
 fs::path flight() {
   static const fs::path dir =
       test::cachedFlight({"--frames", std::to_string(kFrames), "--altitude", "80", "--width", "640",
-                          "--height", "512", "--noise", "1", "--seed", "5"});
+                          "--height", "512", "--noise", "1", "--seed", "5", "--supersample", "1"});
   return dir;
 }
 
@@ -132,9 +135,9 @@ TEST(ReferenceModeEndToEnd, AWrongDisparityIsMeasuredAsMisaligned) {
 // (fewer than min_tiles, every measurement would be refused): 32 px tiles.
 TEST(ReferenceModeEndToEnd, AutoFindsTheGroundFromAWrongStart) {
   constexpr int kTrackFrames = 12;
-  const fs::path f =
-      test::cachedFlight({"--frames", std::to_string(kTrackFrames), "--altitude", "80", "--width",
-                          "640", "--height", "512", "--noise", "1", "--seed", "5"});
+  const fs::path f = test::cachedFlight({"--frames", std::to_string(kTrackFrames), "--altitude",
+                                         "80", "--width", "640", "--height", "512", "--noise", "1",
+                                         "--seed", "5", "--supersample", "1"});
   TempDir out("alignd-refmode");
   TempDir work("alignd-refmode-cfg");
   const fs::path cfg = work.path() / "alignd.yaml";

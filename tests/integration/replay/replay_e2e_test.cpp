@@ -25,11 +25,13 @@ using test::TempDir;
 
 constexpr int kFrames = 8;
 
-// 640x512 keeps the test quick; the rig is the reference rig scaled to it.
+// 640x512 keeps the test quick; the rig is the reference rig scaled to it. One
+// ray per pixel: alignd-eval measures the alignment against the ground truth's
+// geometry, which supersampling the pixels does not change.
 fs::path flight() {
   static const fs::path dir =
       test::cachedFlight({"--frames", std::to_string(kFrames), "--altitude", "80", "--width", "640",
-                          "--height", "512", "--noise", "1", "--seed", "3"});
+                          "--height", "512", "--noise", "1", "--seed", "3", "--supersample", "1"});
   return dir;
 }
 

@@ -31,10 +31,12 @@ using test::TempDir;
 constexpr int kFrames = 20;
 constexpr double kWrongPx = 15.0;  // the flight's true disparity is 17.7..22.7 px
 
+// One ray per pixel: the tracker's last maps land on the same frames as on a
+// supersampled rendering of this flight, and its last disparity within 0.02 px.
 fs::path climbingFlight() {
   static const fs::path dir =
       test::cachedFlight({"--frames", std::to_string(kFrames), "--climb", "70:90", "--width", "640",
-                          "--height", "512", "--noise", "1", "--seed", "5"});
+                          "--height", "512", "--noise", "1", "--seed", "5", "--supersample", "1"});
   return dir;
 }
 

@@ -50,11 +50,12 @@ class CalibrateTool : public ::testing::Test {
                         ("alignd-calibrate-" + std::to_string(::getpid())));
     fs::create_directories(*dir_);
     // 14 chessboard pairs and one ground pair at 80 m, 960x768 (the board does not fit both views
-    // of a smaller crop). Made once per build directory and shared read-only by the test
-    // processes; what the tests write goes to dir_.
-    flight_ = new fs::path(
-        test::cachedFlight({"--frames", "1", "--altitude", "80", "--width", "960", "--height",
-                            "768", "--noise", "1", "--chessboard-pairs", "14"}));
+    // of a smaller crop), one ray per pixel: the board's edges are not smoothed by supersampling,
+    // an input no easier for the corner finder, and half the rendering time. Made once per build
+    // directory and shared read-only by the test processes; what the tests write goes to dir_.
+    flight_ = new fs::path(test::cachedFlight({"--frames", "1", "--altitude", "80", "--width",
+                                               "960", "--height", "768", "--noise", "1",
+                                               "--supersample", "1", "--chessboard-pairs", "14"}));
   }
   static void TearDownTestSuite() {
     std::error_code ec;

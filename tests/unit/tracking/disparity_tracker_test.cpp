@@ -1,5 +1,6 @@
 #include "daemon/align/disparity_tracker.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <random>
@@ -37,19 +38,49 @@ struct Texture {
                        contrast * 6.0 * std::sqrt(wavelength / 10.0)});
     }
   }
+  // sin(kx·xs + ky·y + phase) = sin(kx·xs)·cos(ky·y + phase) + cos(kx·xs)·sin(ky·y + phase):
+  // the x factors are tabulated per column and reused by every row whose shifts are the row
+  // before's (a shift that does not depend on y), the y factors once per row. A row with other
+  // shifts is summed wave by wave.
   template <typename ShiftFn>
   cv::Mat render(cv::Size size, ShiftFn shiftX, double noise, std::uint64_t noiseSeed) const {
+    const auto w = static_cast<std::size_t>(size.width);
     cv::Mat out(size, CV_8UC1);
     std::mt19937_64 rng(noiseSeed);
     std::normal_distribution<double> n(0.0, 1.0);
+    std::vector<double> xs(w), tabulatedXs, sinX(waves.size() * w), cosX(waves.size() * w), v(w);
     for (int y = 0; y < size.height; ++y) {
-      for (int x = 0; x < size.width; ++x) {
-        const double xs = x - shiftX(x, y);
-        double v = 128.0;
-        for (const Wave& w : waves) v += w.amp * std::sin(w.kx * xs + w.ky * y + w.phase);
-        v += noise * n(rng);
-        out.at<std::uint8_t>(y, x) = cv::saturate_cast<std::uint8_t>(v);
+      for (std::size_t x = 0; x < w; ++x)
+        xs[x] = static_cast<double>(x) - shiftX(static_cast<int>(x), y);
+      std::fill(v.begin(), v.end(), 128.0);
+      if (y == 0 || xs == tabulatedXs) {
+        if (y == 0) {
+          for (std::size_t i = 0; i < waves.size(); ++i) {
+            for (std::size_t x = 0; x < w; ++x) {
+              sinX[i * w + x] = std::sin(waves[i].kx * xs[x]);
+              cosX[i * w + x] = std::cos(waves[i].kx * xs[x]);
+            }
+          }
+          tabulatedXs = xs;
+        }
+        for (std::size_t i = 0; i < waves.size(); ++i) {
+          const Wave& wave = waves[i];
+          const double a = wave.amp * std::cos(wave.ky * y + wave.phase);
+          const double b = wave.amp * std::sin(wave.ky * y + wave.phase);
+          const double* sx = &sinX[i * w];
+          const double* cx = &cosX[i * w];
+          for (std::size_t x = 0; x < w; ++x) v[x] += a * sx[x] + b * cx[x];
+        }
+      } else {
+        for (const Wave& wave : waves) {
+          for (std::size_t x = 0; x < w; ++x) {
+            v[x] += wave.amp * std::sin(wave.kx * xs[x] + wave.ky * y + wave.phase);
+          }
+        }
       }
+      auto* row = out.ptr<std::uint8_t>(y);
+      for (std::size_t x = 0; x < w; ++x)
+        row[x] = cv::saturate_cast<std::uint8_t>(v[x] + noise * n(rng));
     }
     return out;
   }
