@@ -115,7 +115,7 @@ tracker:
   hampel_k: 3.0             # Hampel rejection, in robust standard deviations
   max_climb_rate_mps: 20.0  # fastest climb/descent (m/s): rate limit d^2 * this / (f*B); 0: use the next
   max_rate_px_per_s: 5.0    # rate limit of the filtered disparity (px/s) when max_climb_rate_mps is 0
-  predict_intervals: 0.5    # request the trend predicted to when new maps come into use (the measured swap latency) plus this many measuring intervals, 0..10
+  predict_intervals: 0.5    # request the trend predicted to when new maps come into use (the measured swap latency) plus this share of the sets they are used for after that, 0..10
   threshold_px: 0.1         # rebuild the maps when the filtered value moved this far (px)
   fit_plane: false          # also fit d(x, y) = a + b*x + c*y over the ground tiles
 

@@ -328,8 +328,12 @@ double DisparityTracker::swapLatencyS() const {
 
 double DisparityTracker::horizonS() const {
   const double interval = filter_.intervalS();
-  const double latency = latencyCount_ > 0 ? swapLatencyS() : 0.5 * interval;
-  return latency + options_.predictIntervals * interval;
+  const double perSet = interval / options_.everyNFrames;
+  // The maps come into use latency after the measured set and stay in use for
+  // the sets up to the one the next request's maps replace: one measuring
+  // interval of sets, the first of them at `latency`.
+  const double latency = latencyCount_ > 0 ? swapLatencyS() : perSet;
+  return latency + options_.predictIntervals * (interval - perSet);
 }
 
 // Phase correlation of two tiles: the shift s with b(x) ~ a(x - s), from the

@@ -35,9 +35,10 @@ struct TrackerOptions {
   // The disparity asked for is the filter's trend predicted to when the new
   // maps come into use — the measured swap latency (observeSwapLatency: from
   // the measured set to the first set aligned with the maps it asked for,
-  // in the sets' own time, so a backlog counts; half a measuring interval
-  // until one is measured) — plus this many measuring intervals: the maps are
-  // then in use for about one interval, and 0.5 aims at its middle.
+  // in the sets' own time, so a backlog counts; one set until one is
+  // measured) — plus this many times the span of the sets they are then used
+  // for after the first (a measuring interval less one set): 0.5 aims at the
+  // middle of the maps' time in use, 0 at their first set.
   double predictIntervals = 0.5;
   double thresholdPx = 0.1;  // report a new disparity when the filter moved this far
   bool fitPlane = false;     // also fit d(x, y) = a + b·x + c·y over the ground tiles
@@ -215,8 +216,8 @@ class DisparityTracker {
   void observeSwapLatency(std::int64_t latencyNs);
   static constexpr std::size_t kLatencyWindow = 5;
   // How far past a measurement the request aims (s): the swap latency (its
-  // median, or half a measuring interval while none was observed) plus
-  // predictIntervals measuring intervals.
+  // median, or one set while none was observed) plus predictIntervals times
+  // a measuring interval less one set.
   double horizonS() const;
   // The median observed swap latency (s), or -1 while none was observed.
   double swapLatencyS() const;
