@@ -132,7 +132,9 @@ TEST(SoftwareTriggerGroup, AMemberBlockedInItsSendHoldsUpOnlyItself) {
   EXPECT_EQ(healthy.ids().size(), firings);
   EXPECT_TRUE(consecutive(healthy.ids()));
   EXPECT_EQ(busy, 2 * firings - healthy.ids().size() - gone.ids().size());
-  EXPECT_GE(busy, 15u);
+  // At least the firings after the stuck one that the other member got while
+  // waiting (15, less the one or two it may not have had yet at the block).
+  EXPECT_GE(busy, 13u);
   EXPECT_FALSE(consecutive(gone.ids()));
 }
 
