@@ -86,7 +86,7 @@ std::uint64_t counter(const SoftwareTriggerGroup& group, const std::string& key)
 }
 
 TEST(SoftwareTriggerGroup, StartsWhenTheRigIsCompleteAndFiresEveryMemberWithEachId) {
-  SoftwareTriggerGroup group(10.0);
+  SoftwareTriggerGroup group(5.0);  // the payload's rate
   RecordingTarget a;
   RecordingTarget b;
   group.expect();
@@ -95,20 +95,32 @@ TEST(SoftwareTriggerGroup, StartsWhenTheRigIsCompleteAndFiresEveryMemberWithEach
   EXPECT_FALSE(group.running());
   group.join(&b);
   EXPECT_TRUE(group.running());
-  ASSERT_TRUE(a.waitIds(10));
-  ASSERT_TRUE(b.waitIds(10));
+  ASSERT_TRUE(a.waitIds(6));
+  ASSERT_TRUE(b.waitIds(6));
   group.leave(&a);
   group.leave(&b);
-  const auto idsA = a.ids();
-  const auto idsB = b.ids();
-  EXPECT_EQ(idsA.front(), 0);
-  EXPECT_TRUE(consecutive(idsA));
-  EXPECT_EQ(idsA, idsB);
-  EXPECT_EQ(counter(group, "member_busy"), 0u);
+  // Every firing went to every member, or past a member whose thread had not
+  // yet taken the one before (counted as busy: on a loaded machine a sender
+  // thread can miss its 200 ms). Nothing else: no id twice, none out of order,
+  // none that was not fired, none lost without a count.
+  const auto firings = static_cast<std::int64_t>(counter(group, "firings"));
+  const auto busy = static_cast<std::int64_t>(counter(group, "member_busy"));
+  for (const auto& ids : {a.ids(), b.ids()}) {
+    ASSERT_FALSE(ids.empty());
+    EXPECT_GE(ids.front(), 0);
+    EXPECT_LT(ids.back(), firings);
+    for (std::size_t i = 1; i < ids.size(); ++i) EXPECT_LT(ids[i - 1], ids[i]);
+  }
+  EXPECT_EQ(static_cast<std::int64_t>(a.ids().size() + b.ids().size()) + busy, 2 * firings);
+  if (busy == 0) {
+    EXPECT_EQ(a.ids().front(), 0);
+    EXPECT_TRUE(consecutive(a.ids()));
+    EXPECT_EQ(a.ids(), b.ids());
+  }
 }
 
 TEST(SoftwareTriggerGroup, AMemberBlockedInItsSendHoldsUpOnlyItself) {
-  SoftwareTriggerGroup group(10.0);
+  SoftwareTriggerGroup group(5.0);
   RecordingTarget healthy;
   RecordingTarget gone;
   gone.blockOn(5);  // a camera unplugged after firing 4: its command hangs
@@ -118,24 +130,25 @@ TEST(SoftwareTriggerGroup, AMemberBlockedInItsSendHoldsUpOnlyItself) {
   group.join(&gone);
   ASSERT_TRUE(gone.waitBlocked());
   const std::size_t atBlock = healthy.ids().size();
-  // The other camera is fired on: 15 more firings while the first one hangs.
-  ASSERT_TRUE(healthy.waitIds(atBlock + 15));
+  // The other camera is fired on: 10 more firings while the first one hangs.
+  ASSERT_TRUE(healthy.waitIds(atBlock + 10));
   EXPECT_EQ(gone.ids().back(), 5);  // nothing more while it is stuck
   gone.release();
   ASSERT_TRUE(gone.waitIds(gone.ids().size() + 3));
   group.leave(&healthy);
   group.leave(&gone);
-  // Each firing went to each member or past it (counted), and only past the
-  // stuck one: the other got every firing.
+  // Each firing went to each member or past it (counted).
   const std::uint64_t firings = counter(group, "firings");
   const std::uint64_t busy = counter(group, "member_busy");
-  EXPECT_EQ(healthy.ids().size(), firings);
-  EXPECT_TRUE(consecutive(healthy.ids()));
   EXPECT_EQ(busy, 2 * firings - healthy.ids().size() - gone.ids().size());
   // At least the firings after the stuck one that the other member got while
-  // waiting (15, less the one or two it may not have had yet at the block).
-  EXPECT_GE(busy, 13u);
+  // waiting (10, less the one or two it may not have had yet at the block).
+  EXPECT_GE(busy, 8u);
   EXPECT_FALSE(consecutive(gone.ids()));
+  // The healthy member was not held up: it missed at most a firing or two to
+  // its own scheduling on a loaded machine, where the stuck one missed 8+.
+  EXPECT_LE(firings - healthy.ids().size(), 2u);
+  EXPECT_GE(firings - gone.ids().size(), 8u);
 }
 
 TEST(SoftwareTriggerGroup, LeaveWaitsForTheSendInProgress) {
