@@ -133,8 +133,13 @@ TEST(ReferenceModeEndToEnd, AWrongDisparityIsMeasuredAsMisaligned) {
 // test's job, in the rectified mode). The output keeps the reference's field
 // of view, so at 640x512 the overlap holds only 3 of the default 64 px tiles
 // (fewer than min_tiles, every measurement would be refused): 32 px tiles.
+// Replayed at half the recorded rate: the tracker works on the recorded
+// timestamps, so it measures the same sets, but a sanitizer build on a loaded
+// machine has 400 ms per set for the map rebuild (it settles at set 5 in a
+// release build, at set 9 at 5 FPS under ASan on a loaded machine: 16 sets
+// leave it until set 11).
 TEST(ReferenceModeEndToEnd, AutoFindsTheGroundFromAWrongStart) {
-  constexpr int kTrackFrames = 12;
+  constexpr int kTrackFrames = 16;
   const fs::path f = test::cachedFlight({"--frames", std::to_string(kTrackFrames), "--altitude",
                                          "80", "--width", "640", "--height", "512", "--noise", "1",
                                          "--seed", "5", "--supersample", "1"});
@@ -143,8 +148,10 @@ TEST(ReferenceModeEndToEnd, AutoFindsTheGroundFromAWrongStart) {
   const fs::path cfg = work.path() / "alignd.yaml";
   std::ofstream(cfg) << "calibration: " << (f / "calibration.yml").string() << "\n"
                      << "cameras:\n"
-                     << "  - source: replay\n    replay: {path: " << (f / "cam0").string() << "}\n"
-                     << "  - source: replay\n    replay: {path: " << (f / "cam1").string() << "}\n"
+                     << "  - source: replay\n    replay: {path: " << (f / "cam0").string()
+                     << ", rate: 2.5}\n"
+                     << "  - source: replay\n    replay: {path: " << (f / "cam1").string()
+                     << ", rate: 2.5}\n"
                      << "align: {mode: reference}\n"
                      << "disparity: {mode: auto, px: 15}\n"
                      << "tracker: {tile_size: 32}\n"
