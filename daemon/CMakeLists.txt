@@ -23,6 +23,7 @@ add_library(alignd::yaml ALIAS alignd_yaml)
 target_include_directories(alignd_yaml PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(alignd_yaml PUBLIC yaml-cpp)
 alignd_set_warnings(alignd_yaml)
+alignd_not_per_pixel(alignd_yaml)
 
 add_subdirectory(remap)
 add_subdirectory(align)

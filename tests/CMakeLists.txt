@@ -16,7 +16,11 @@ include(GoogleTest)
 # clone has no CTestCostData.txt to order by).
 # `alignd_threads_tests` builds just the tests labelled `threads` (and what
 # they run): the ThreadSanitizer stage of tools/test builds only that.
+# `alignd_sanitizer_tests` builds the tests the AddressSanitizer stage runs
+# (labels unit or integration, none of vm, soak, compare, package) and what
+# they run: not the method comparison's tools, nor the package's.
 add_custom_target(alignd_threads_tests)
+add_custom_target(alignd_sanitizer_tests)
 
 function(alignd_add_gtest name)
   cmake_parse_arguments(ARG "" "TIMEOUT;RESOURCE_LOCK;COST" "SOURCES;LIBS;LABELS" ${ARGN})
@@ -56,6 +60,11 @@ function(alignd_add_gtest name)
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${label_script}")
   if("threads" IN_LIST ARG_LABELS)
     add_dependencies(alignd_threads_tests ${name})
+  endif()
+  if(("unit" IN_LIST ARG_LABELS OR "integration" IN_LIST ARG_LABELS) AND NOT "vm" IN_LIST ARG_LABELS
+     AND NOT "soak" IN_LIST ARG_LABELS AND NOT "compare" IN_LIST ARG_LABELS
+     AND NOT "package" IN_LIST ARG_LABELS)
+    add_dependencies(alignd_sanitizer_tests ${name})
   endif()
 endfunction()
 

@@ -9,3 +9,4 @@ target_link_libraries(alignd_health
   PUBLIC alignd::core nlohmann_json::nlohmann_json
   PRIVATE PkgConfig::SYSTEMD spdlog::spdlog)
 alignd_set_warnings(alignd_health)
+alignd_not_per_pixel(alignd_health)
