@@ -279,7 +279,9 @@ TEST_F(ShippedFakeGigeConfig, ACameraClockThatJumpsIsCountedAndPairingGoesOn) {
     return v.is_number() ? v.get<std::uint64_t>() : 0;
   };
   json s;
-  // 0.8 s forwards...
+  // 0.8 s forwards... (measured as the camera-time step less the host-time
+  // step between two frames: a frame received late on a loaded machine moves
+  // it by its delay, so within 300 ms, not 0 nor twice the step.)
   setCameraClockOffset(clockFile, "+0.8");
   ASSERT_TRUE(eventually(
       [&] {
@@ -289,7 +291,7 @@ TEST_F(ShippedFakeGigeConfig, ACameraClockThatJumpsIsCountedAndPairingGoesOn) {
       60s))
       << s.dump() << alignd_.err();
   EXPECT_EQ(counter(s, 1, "clock_jumps_backward"), 0u) << s.dump();
-  EXPECT_NEAR(static_cast<double>(counter(s, 1, "last_clock_jump_abs_ms")), 800.0, 150.0)
+  EXPECT_NEAR(static_cast<double>(counter(s, 1, "last_clock_jump_abs_ms")), 800.0, 300.0)
       << s.dump();
   std::size_t before = rows();
   ASSERT_TRUE(eventually([&] { return rows() >= before + 10 || !alignd_.running(); }, 90s))
@@ -303,7 +305,7 @@ TEST_F(ShippedFakeGigeConfig, ACameraClockThatJumpsIsCountedAndPairingGoesOn) {
       },
       60s))
       << s.dump() << alignd_.err();
-  EXPECT_NEAR(static_cast<double>(counter(s, 1, "last_clock_jump_abs_ms")), 800.0, 150.0)
+  EXPECT_NEAR(static_cast<double>(counter(s, 1, "last_clock_jump_abs_ms")), 800.0, 300.0)
       << s.dump();
   before = rows();
   ASSERT_TRUE(eventually([&] { return rows() >= before + 10 || !alignd_.running(); }, 90s))

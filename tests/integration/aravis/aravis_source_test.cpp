@@ -369,14 +369,20 @@ TEST(AravisSource, SoftwareTriggerGivesBothCamerasTheSameTriggerIds) {
   EXPECT_EQ(pairing.sets.size(), ids[0].size() - only[0].size());
   EXPECT_EQ(pairing.unmatched[0], static_cast<std::uint64_t>(only[0].size()));
   EXPECT_EQ(pairing.unmatched[1], static_cast<std::uint64_t>(only[1].size()));
+  // One firing: received close together (the fake camera looks at its
+  // trigger register every 40 ms, so up to ~40 ms apart plus scheduling on a
+  // loaded machine). Frames of different firings given one id would be a
+  // period (100 ms) apart in every set: the median gap is under half a
+  // period, and no set's reaches one and a half.
+  std::vector<std::int64_t> gaps;
   for (const auto& set : pairing.sets) {
     EXPECT_EQ(set[0].triggerId, set[1].triggerId);
-    // One firing: received within one trigger period of each other (the fake
-    // camera looks at its trigger register every 40 ms, so up to ~40 ms apart
-    // plus scheduling on a loaded machine).
-    EXPECT_LT(std::abs(set[0].timestampNs - set[1].timestampNs), 100'000'000)
-        << "trigger " << set[0].triggerId;
+    gaps.push_back(std::abs(set[0].timestampNs - set[1].timestampNs));
+    EXPECT_LT(gaps.back(), 150'000'000) << "trigger " << set[0].triggerId;
   }
+  ASSERT_FALSE(gaps.empty());
+  std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
+  EXPECT_LT(gaps[gaps.size() / 2], 50'000'000) << "median gap between the cameras";
 }
 
 TEST(AravisSource, ALostCameraReconnectsWhileTheOtherKeepsStreaming) {

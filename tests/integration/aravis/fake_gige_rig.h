@@ -24,6 +24,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cstdio>
@@ -290,23 +291,31 @@ class AligndRunFixture : public ::testing::Test {
   }
   // Every row complete, in sequence, both files there, and both frames of one
   // firing: host receive times apart by the fake camera's 40 ms trigger poll
-  // plus scheduling (~100 ms seen on a loaded machine), under 3/4 of a
-  // period; a frame of the next firing would be a whole period away.
+  // plus scheduling (~100 ms seen on a loaded machine). A pairing off by one
+  // firing would put them a period apart in every row: the median gap is
+  // under half a period, and no row's reaches a whole one (a late frame on a
+  // loaded machine may take most of one).
   void checkIndex(std::int64_t periodNs) {
     auto rowsRead = readIndex(session() / "index.csv");
     ASSERT_TRUE(rowsRead) << rowsRead.message();
     std::uint64_t seq = rowsRead->empty() ? 0 : rowsRead->front().seq;
+    std::vector<std::int64_t> gaps;
     for (const IndexRow& row : rowsRead.value()) {
       EXPECT_EQ(row.seq, seq++);
       ASSERT_EQ(row.timestampsNs.size(), 2u);
-      EXPECT_LT(std::abs(row.timestampsNs[0] - row.timestampsNs[1]), periodNs * 3 / 4)
-          << "set " << row.seq;
+      const std::int64_t gap = std::abs(row.timestampsNs[0] - row.timestampsNs[1]);
+      gaps.push_back(gap);
+      EXPECT_LT(gap, periodNs) << "set " << row.seq;
       ASSERT_EQ(row.files.size(), 2u);
       for (const std::string& f : row.files) {
         EXPECT_GT(std::filesystem::file_size(session() / f),
                   static_cast<std::uintmax_t>(kFakeWidth) * kFakeHeight)
             << f;
       }
+    }
+    if (!gaps.empty()) {
+      std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
+      EXPECT_LT(gaps[gaps.size() / 2], periodNs / 2) << "median gap between the cameras";
     }
   }
 

@@ -171,13 +171,23 @@ TEST_F(DaemonHealthTest, ControlCommandsTakeEffect) {
            j["disparity"]["source"] == "control";
   });
   ASSERT_TRUE(doc.has_value());
-  const std::uint64_t atSwap = written(*doc);
-  ASSERT_TRUE(d->statusWhen([&](const json& j) { return written(j) >= atSwap + 2; }));
+  // The status shows the new maps when the align stage swaps them in; sets
+  // aligned before that are still on their way to the writer (as many as the
+  // aligned pool holds, however slow the machine): wait for the index to
+  // reach the swap, then every row from its first `control` one on has it.
   const std::filesystem::path session = (*doc)["storage"]["session"].get<std::string>();
-  auto rows = test::readIndex(session);
-  ASSERT_GE(rows.size(), atSwap + 2);
-  EXPECT_NEAR(std::stod(rows.back()["disparity_px"]), 12.5, 1e-3);
-  EXPECT_EQ(rows.back()["disparity_source"], "control");
+  std::vector<std::map<std::string, std::string>> rows;
+  ASSERT_TRUE(d->statusWhen([&](const json&) {
+    rows = test::readIndex(session);
+    return rows.size() >= 2 && rows.back()["disparity_source"] == "control";
+  }));
+  std::size_t first = 0;
+  while (first < rows.size() && rows[first]["disparity_source"] != "control") ++first;
+  ASSERT_GE(first, 1u) << "sets written before the command carry the old disparity";
+  for (std::size_t i = first; i < rows.size(); ++i) {
+    EXPECT_NEAR(std::stod(rows[i]["disparity_px"]), 12.5, 1e-3) << "row " << i;
+    EXPECT_EQ(rows[i]["disparity_source"], "control") << "row " << i;
+  }
   EXPECT_GT(std::fabs(std::stod(rows.front()["disparity_px"]) - 12.5), 1.0);
 
   // set altitude: d = f·B/Z, reported back as the altitude.

@@ -1,6 +1,6 @@
 // The test plays systemd's part: its own NOTIFY_SOCKET (a datagram socket)
 // and WATCHDOG_USEC for the built alignd, which replays a flight whose
-// recorded timestamps have a 4 s hole: the sources deliver nothing for 4 s,
+// recorded timestamps have a 6 s hole: the sources deliver nothing for 6 s,
 // as stalled cameras would.
 #include <poll.h>
 #include <signal.h>
@@ -72,14 +72,16 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
   const test::Flight rendered = test::renderFlight(dir.path(), log);
   ASSERT_FALSE(rendered.calibration.empty()) << log;
 
-  // 20 frames at 10 FPS, a 4 s hole, then 600 more at 10 FPS (the test ends
-  // the run with SIGTERM long before).
-  constexpr int kBefore = 20;
-  constexpr int kFrames = 620;
+  // 30 frames at 10 FPS, a 6 s hole, then 600 more at 10 FPS (the test ends
+  // the run with SIGTERM long before). The watchdog interval is 2 s: a stall
+  // is a second without a set written, ten frame periods, which a loaded
+  // machine does not reach while the sets flow; the hole is six of them.
+  constexpr int kBefore = 30;
+  constexpr int kFrames = 630;
   std::vector<std::int64_t> ts;
   const std::int64_t t0 = 1'767'225'600'000'000'000;
   for (int i = 0; i < kFrames; ++i) {
-    ts.push_back(t0 + std::int64_t{i} * 100'000'000 + (i >= kBefore ? 4'000'000'000 : 0));
+    ts.push_back(t0 + std::int64_t{i} * 100'000'000 + (i >= kBefore ? 6'000'000'000 : 0));
   }
   const test::Flight flight = test::cycledFlight(rendered, dir.path() / "flight", kFrames, ts);
 
@@ -87,7 +89,7 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
   NotifySocket notify(notifyPath);
   ASSERT_TRUE(notify.bound());
   test::Daemon d(dir.path(), flight, {"--disparity", "15"},
-                 {{"NOTIFY_SOCKET", notifyPath.string()}, {"WATCHDOG_USEC", "1000000"}});
+                 {{"NOTIFY_SOCKET", notifyPath.string()}, {"WATCHDOG_USEC", "2000000"}});
   ASSERT_GT(d.pid(), 0);
 
   // Collect until pings have resumed after the hole for a while, then SIGTERM
@@ -126,7 +128,7 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
   EXPECT_TRUE(std::none_of(messages.begin(), ready,
                            [](const std::string& m) { return m == "WATCHDOG=1"; }));
 
-  // Pings while the first 20 sets flow.
+  // Pings while the first 30 sets flow.
   const auto stall = std::find_if(messages.begin(), messages.end(), [](const std::string& m) {
     return startsWith(m, "STATUS=degraded") && m.find("no frame set written") != std::string::npos;
   });

@@ -84,7 +84,8 @@ inline std::optional<ProcMemory> readProcMemory(pid_t pid) {
 struct RunSample {
   std::uint64_t written = 0;  // health storage.sets_written
   ProcMemory memory;
-  double latencyP99Ms = 0.0;  // health latency_ms.p99 (capture -> written)
+  double latencyP50Ms = 0.0;  // health latency_ms.p50 (capture -> written)
+  double latencyP99Ms = 0.0;  // health latency_ms.p99
   std::uint64_t latencySamples = 0;
   std::string state;
   std::vector<std::string> reasons;
@@ -104,6 +105,7 @@ inline std::vector<RunSample> monitorRun(Process& p, const std::filesystem::path
       RunSample s;
       s.written = doc->at("storage").at("sets_written").get<std::uint64_t>();
       s.memory = *mem;
+      s.latencyP50Ms = doc->at("latency_ms").at("p50").get<double>();
       s.latencyP99Ms = doc->at("latency_ms").at("p99").get<double>();
       s.latencySamples = doc->at("latency_ms").at("samples").get<std::uint64_t>();
       s.state = doc->at("state").get<std::string>();
@@ -127,6 +129,7 @@ struct RunSummary {
   };
   std::map<std::string, Queue> queues;  // by name, e.g. "quality->write"
   std::uint64_t noAlignedBuffer = 0;
+  double latencyP50Ms = -1.0;
   double latencyP99Ms = -1.0;
 };
 
@@ -177,6 +180,7 @@ inline std::optional<RunSummary> parseSummary(const std::string& out) {
     } else {
       double p50 = 0.0, p99 = 0.0;
       if (std::sscanf(l, "capture to written: p50 %lf ms, p99 %lf ms", &p50, &p99) == 2) {
+        s.latencyP50Ms = p50;
         s.latencyP99Ms = p99;
       }
     }

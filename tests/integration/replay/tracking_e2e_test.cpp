@@ -207,6 +207,8 @@ TEST(TrackingConfig, ErrorsNameTheTrackerAndQualityKeys) {
   expectConfigRefused("disparity: {mode: guess}\n", "fixed, altitude, auto");
 }
 
+// At half the recorded rate, as the tracked runs above: the first map
+// rebuild has 400 ms per set to land before the flight ends.
 TEST(TrackingConfig, AutoModeFromAConfigFileTracks) {
   TempDir out("alignd-track");
   TempDir work("alignd-track-cfg");
@@ -215,9 +217,9 @@ TEST(TrackingConfig, AutoModeFromAConfigFileTracks) {
   std::ofstream(cfg) << "calibration: " << (f / "calibration.yml").string() << "\n"
                      << "cameras:\n"
                      << "  - source: replay\n    replay: {path: " << (f / "cam0").string()
-                     << ", rate: 5}\n"
+                     << ", rate: 2.5}\n"
                      << "  - source: replay\n    replay: {path: " << (f / "cam1").string()
-                     << ", rate: 5}\n"
+                     << ", rate: 2.5}\n"
                      << "disparity: {mode: auto, px: " << kWrongPx << "}\n"
                      << "tracker: {every_n_frames: 1}\n"
                      << "quality: {downscale: 4, flag_below: 0.5}\n"

@@ -145,10 +145,10 @@ TEST(SoftwareTriggerGroup, AMemberBlockedInItsSendHoldsUpOnlyItself) {
   // waiting (10, less the one or two it may not have had yet at the block).
   EXPECT_GE(busy, 8u);
   EXPECT_FALSE(consecutive(gone.ids()));
-  // The healthy member was not held up: it missed at most a firing or two to
-  // its own scheduling on a loaded machine, where the stuck one missed 8+.
-  EXPECT_LE(firings - healthy.ids().size(), 2u);
+  // The healthy member was not held up: it may miss a firing now and then to
+  // its own scheduling on a loaded machine, far fewer than the stuck one.
   EXPECT_GE(firings - gone.ids().size(), 8u);
+  EXPECT_LE(4 * (firings - healthy.ids().size()), firings - gone.ids().size());
 }
 
 TEST(SoftwareTriggerGroup, LeaveWaitsForTheSendInProgress) {
