@@ -27,6 +27,25 @@ double medianOf(std::vector<double>& values, int n) {
   return m;
 }
 
+// Median shift over sorted[0..n): from `start`, repeatedly the median of the
+// values within w of the centre, until it stays. *members: how many values
+// the final window holds.
+double medianShift(const std::vector<double>& sorted, int n, double start, double w, int* members) {
+  double centre = start;
+  *members = 0;
+  for (int iter = 0; iter < 20; ++iter) {
+    const auto lo = std::lower_bound(sorted.begin(), sorted.begin() + n, centre - w);
+    const auto hi = std::upper_bound(sorted.begin(), sorted.begin() + n, centre + w);
+    *members = static_cast<int>(hi - lo);
+    if (*members == 0) break;
+    const auto mid = lo + *members / 2;
+    const double next = *members % 2 ? *mid : 0.5 * (*mid + *(mid - 1));
+    if (std::abs(next - centre) < 1e-6) break;
+    centre = next;
+  }
+  return centre;
+}
+
 // The 8 taps (offsets -3..4) that interpolate a signal at fraction f in
 // [0, 1) past a sample: Lanczos-4, normalised to unit sum.
 void lanczos4(double f, float* taps) {
@@ -510,21 +529,28 @@ DisparityMeasurement DisparityTracker::measure(const cv::Mat& reference, const c
   std::copy(energies_.begin(), energies_.begin() + n, scratch_.begin());
   out.confidence = medianOf(scratch_, n);
 
-  // Ground: median shift from the lower quartile (see the header).
+  // Ground: the lowest dense cluster (see the header). The median shift
+  // from the lower quartile; then, in case raised objects hold more than
+  // three quarters of the tiles, from the 5th to the 20th percentiles: a
+  // cluster that lies wholly below the quartile's (its centre more than two
+  // cluster widths lower) and holds at least kGroundShare of the tiles is
+  // the ground (the lowest such one).
   std::copy(values_.begin(), values_.begin() + n, scratch_.begin());
   std::sort(scratch_.begin(), scratch_.begin() + n);
-  double centre = scratch_[static_cast<std::size_t>((n - 1) / 4)];
   const double w = options_.groundClusterPx;
+  auto percentile = [&](int p) { return scratch_[static_cast<std::size_t>((n - 1) * p / 100)]; };
   int members = 0;
-  for (int iter = 0; iter < 20; ++iter) {
-    const auto lo = std::lower_bound(scratch_.begin(), scratch_.begin() + n, centre - w);
-    const auto hi = std::upper_bound(scratch_.begin(), scratch_.begin() + n, centre + w);
-    members = static_cast<int>(hi - lo);
-    if (members == 0) break;
-    const auto mid = lo + members / 2;
-    const double next = members % 2 ? *mid : 0.5 * (*mid + *(mid - 1));
-    if (std::abs(next - centre) < 1e-6) break;
-    centre = next;
+  double centre = medianShift(scratch_, n, percentile(25), w, &members);
+  constexpr double kGroundShare = 0.1;
+  const int dense = std::max(options_.minTiles, static_cast<int>(std::ceil(kGroundShare * n)));
+  const double quartileCentre = centre;
+  for (int p = 5; p < 25; p += 5) {
+    int m = 0;
+    const double c = medianShift(scratch_, n, percentile(p), w, &m);
+    if (m >= dense && c < quartileCentre - 2 * w && c < centre) {
+      centre = c;
+      members = m;
+    }
   }
   out.groundTiles = members;
   if (members < options_.minTiles) return out;

@@ -162,7 +162,11 @@ class DisparityFilter {
 // is pulled up by any fraction of raised tiles (and follows them once they
 // are more than half); a low quantile alone is pulled down by the ground
 // tiles' own spread. The median shift has neither bias while the ground holds
-// more than about a quarter of the tiles.
+// more than about a quarter of the tiles. Where raised objects hold more (a
+// tree filling most of the frame), median shifts from lower percentiles
+// (5th to 20th) find the ground below them: a cluster wholly below the
+// quartile's (more than 2 · groundClusterPx lower) holding at least a tenth
+// of the tiles (and minTiles) is taken, the lowest such one.
 //
 // Buffers are sized at create() for the largest overlap (the image size);
 // steady state writes only into them (OpenCV's DFT keeps small internal

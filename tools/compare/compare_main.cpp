@@ -3,6 +3,8 @@
 // in one process on the same pairs, in flight order:
 //   published  rectification with float maps (remap) then a separate shift
 //   fixed      alignd's fused maps at one constant disparity
+//   fixed-opencv  the same maps through cv::remap (with --remap fast, the
+//              daemon's default kernel, for the other fused methods)
 //   altitude   fused maps at f·B/Z from the true altitude
 //   tracked    fused maps at the disparity the DisparityTracker measures
 //   lk         goodFeaturesToTrack + pyramidal Lucas-Kanade + findHomography
@@ -273,6 +275,7 @@ int main(int argc, char** argv) {
   bool skipEcc = false;
   bool independentPairs = false;
   double startDisparity = std::nan("");
+  std::string kernel = "fast";
   app.add_option("--data", dataDir, "flight directory written by alignd-simulate")->required();
   app.add_option("--out", outDir, "directory for the tables, plot and overlays")->required();
   app.add_option(
@@ -286,6 +289,10 @@ int main(int argc, char** argv) {
                "the frames are unrelated pairs: the tracker acquires each one afresh");
   app.add_option("--start-disparity", startDisparity,
                  "disparity the tracked method starts from (default: --fixed-disparity)");
+  app.add_option("--remap", kernel,
+                 "remap kernel of the fixed, altitude and tracked methods, as alignd's "
+                 "align.remap (fixed-opencv is always cv::remap)")
+      ->check(CLI::IsMember({"fast", "opencv"}));
   CLI11_PARSE(app, argc, argv);
 
   const fs::path data(dataDir), out(outDir);
@@ -323,16 +330,29 @@ int main(int argc, char** argv) {
   }
 
   std::vector<std::string> methods = {"published", "fixed", "altitude", "tracked", "lk"};
+  if (kernel != "opencv") methods.insert(methods.begin() + 2, "fixed-opencv");
   if (!skipEcc) methods.push_back("ecc");
   std::map<std::string, std::vector<PairResult>> results;
   std::map<std::string, std::pair<double, cv::Mat>> worst;  // EPE, overlay
 
-  // Maps (built outside the timed sections).
-  std::unique_ptr<MapSet> fixedMaps = aligner->buildMaps(fixedDisparity);
+  // Maps (built outside the timed sections), through the kernel alignd runs.
+  std::string kernelError;
+  auto buildMaps = [&](double disparityPx) {
+    std::unique_ptr<MapSet> maps = aligner->buildMaps(disparityPx);
+    for (FusedRectifyMap& m : maps->maps) {
+      if (Status st = m.useRemapper(kernel, CV_8UC1); !st && kernelError.empty()) {
+        kernelError = st.message();
+      }
+    }
+    return maps;
+  };
+  std::unique_ptr<MapSet> fixedMaps = buildMaps(fixedDisparity);
+  const std::unique_ptr<MapSet> fixedOpenCvMaps = aligner->buildMaps(fixedDisparity);
   const FloatMaps fixedFloat = floatMaps(aligner.value(), fixedDisparity);
   FloatMaps published = floatMaps(aligner.value(), 0.0);
   std::unique_ptr<MapSet> altitudeMaps;
-  std::unique_ptr<MapSet> trackedMaps = aligner->buildMaps(startDisparity);
+  std::unique_ptr<MapSet> trackedMaps = buildMaps(startDisparity);
+  if (!kernelError.empty()) return fail("--remap " + kernel + ": " + kernelError);
   TrackerOptions topt;
   topt.everyNFrames = 1;
   topt.focalBaselinePxM = aligner->disparityForAltitude(1.0);
@@ -393,15 +413,16 @@ int main(int argc, char** argv) {
       record(method, r, out0, out1, maps.validOverlap);
     };
     fused("fixed", *fixedMaps);
+    if (kernel != "opencv") fused("fixed-opencv", *fixedOpenCvMaps);
     const double altD = aligner->disparityForAltitude(row.altitudeM);
     if (!altitudeMaps || std::abs(altitudeMaps->disparityPx - altD) > 1e-6) {
-      altitudeMaps = aligner->buildMaps(altD);
+      altitudeMaps = buildMaps(altD);
     }
     fused("altitude", *altitudeMaps);
     if (independentPairs) {
       // Acquisition on this pair alone: measure at the start disparity,
       // rebuild at the estimate, measure again, until it moves < 0.05 px.
-      trackedMaps = aligner->buildMaps(startDisparity);
+      trackedMaps = buildMaps(startDisparity);
       for (int pass = 0; pass < 5; ++pass) {
         trackedMaps->maps[0].apply(raw0, out0);
         trackedMaps->maps[1].apply(raw1, out1);
@@ -411,7 +432,7 @@ int main(int argc, char** argv) {
         trackerMs += msSince(t0);
         ++trackerRuns;
         if (!m.valid || std::abs(m.residualPx) < 0.05) break;
-        trackedMaps = aligner->buildMaps(m.disparityPx);  // off the timed path
+        trackedMaps = buildMaps(m.disparityPx);  // off the timed path
         ++rebuilds;
       }
     }
@@ -424,7 +445,7 @@ int main(int argc, char** argv) {
       trackerMs += msSince(t0);
       ++trackerRuns;
       if (u.changed) {
-        trackedMaps = aligner->buildMaps(u.newDisparityPx);  // off the timed path
+        trackedMaps = buildMaps(u.newDisparityPx);  // off the timed path
         ++rebuilds;
       }
     }

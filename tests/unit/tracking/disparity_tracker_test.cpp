@@ -161,6 +161,28 @@ TEST(DisparityTracker, FollowsTheGroundWhenThirtyPercentIsRaised) {
   EXPECT_GE(m.groundTiles, m.confidentTiles / 2);
 }
 
+// A tree filling most of the frame: the ground shows in two strips, about a
+// fifth of the tiles. The lower quartile of the tiles lies on the tree; the
+// ground is still the lowest dense cluster.
+TEST(DisparityTracker, FollowsTheGroundWhenEightyPercentIsRaised) {
+  const Texture tex(9);
+  const double ground = 0.4;
+  const double raised = 2.5;
+  auto onGround = [](int x) { return (x >= 80 && x < 176) || (x >= 400 && x < 496); };
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 7);
+  const cv::Mat other = tex.render(
+      kSize, [&](int x, int) { return onGround(x) ? ground : ground - raised; }, 1.0, 8);
+  TrackerOptions o;
+  o.downscale = 1;
+  DisparityTracker tracker = makeTracker(o);
+  const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 20.0);
+  ASSERT_TRUE(m.valid);
+  EXPECT_NEAR(m.residualPx, -ground, 0.05);
+  EXPECT_LT(m.groundTiles, m.confidentTiles / 2);  // most tiles were the tree's
+  EXPECT_GE(m.groundTiles, o.minTiles);
+}
+
 TEST(DisparityTracker, RejectsTexturelessInput) {
   const Texture flat(3, 0.0);  // no waves: 128 plus noise
   const cv::Mat ref = flat.render(
