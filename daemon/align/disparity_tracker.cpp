@@ -118,8 +118,13 @@ Status validateTrackerOptions(const TrackerOptions& o) {
 // --- DisparityFilter --------------------------------------------------------
 
 namespace {
-constexpr double kNoiseFloorPx = 0.02;  // least spread / least consistent step (px)
-constexpr int kLineMinSamples = 4;      // a line needs room for an outlier
+constexpr double kNoiseFloorPx = 0.02;  // least consistent step (px)
+// Least spread of the window about its line (px): a window that fits its
+// line to the noise (0.03 px) would call the curvature of a climb's turn
+// (0.2-0.4 px off the line one measurement on) an outlier. Spikes from
+// raised objects are a pixel or more.
+constexpr double kSpreadFloorPx = 0.1;
+constexpr int kLineMinSamples = 4;  // a line needs room for an outlier
 }  // namespace
 
 DisparityFilter::DisparityFilter(int window, double hampelK, double maxRatePxPerS,
@@ -132,6 +137,9 @@ DisparityFilter::DisparityFilter(int window, double hampelK, double maxRatePxPer
       focalBaseline_(focalBaselinePxM) {}
 
 void DisparityFilter::reset() {
+  outlierSide_ = 0;
+  taken_ = 0.0;
+  takenNs_ = 0;
   count_ = 0;
   next_ = 0;
   ready_ = false;
@@ -204,11 +212,25 @@ bool DisparityFilter::push(double d, std::int64_t timestampNs) {
   const double sigma = 1.4826 * medianOf(scratch_, count_);
   // A floor on the spread: a window of near-identical values (MAD ~ 0) would
   // otherwise call every new value an outlier.
-  const double limit = hampelK_ * std::max(sigma, kNoiseFloorPx);
-  const bool inlier = std::abs(d - a) <= limit;
+  const double limit = hampelK_ * std::max(sigma, kSpreadFloorPx);
+  bool inlier = std::abs(d - a) <= limit;
+  // Two outliers in a row on the same side of the line are the ground
+  // turning (the top of a climb), not spikes: from the second on they are
+  // taken, and the first with them.
+  if (!inlier) {
+    const int side = d > a ? 1 : -1;
+    if (side == outlierSide_) {
+      inlier = true;
+      if (count_ >= 2)
+        ring_[static_cast<std::size_t>((next_ - 2 + capacity) % capacity)].inlier = true;
+    }
+    outlierSide_ = side;
+  } else {
+    outlierSide_ = 0;
+  }
   ring_[static_cast<std::size_t>((next_ - 1 + capacity) % capacity)].inlier = inlier;
   // An outlier is replaced by where the filter expected this measurement.
-  const double target = inlier ? d : (ready_ ? predict(timestampNs) : a);
+  const double target = inlier ? d : a;
   intervalS_ = hadPrevious && timestampNs > previousNs
                    ? static_cast<double>(timestampNs - previousNs) * 1e-9
                    : intervalS_;
@@ -220,13 +242,26 @@ bool DisparityFilter::push(double d, std::int64_t timestampNs) {
     for (int i = 0; i < count_; ++i) scratch_[static_cast<std::size_t>(i)] = at(i).d;
     value_ = medianOf(scratch_, count_);
     trend_ = 0.0;
+    taken_ = value_;
+    takenNs_ = timestampNs;
     return inlier;
   }
-  const double dt = timestampNs > lastNs_ ? static_cast<double>(timestampNs - lastNs_) * 1e-9 : 0.0;
+  // The rate limit: how far the ground can have moved since the last
+  // measurement taken. An outlier's replacement (the old trend extrapolated)
+  // is no measurement: after a turn the output may then move back by as much
+  // as the ground could have moved since, not one interval's worth.
+  const bool taken = inlier;
+  const double from = taken ? taken_ : value_;
+  const std::int64_t fromNs = taken ? takenNs_ : lastNs_;
+  const double dt = timestampNs > fromNs ? static_cast<double>(timestampNs - fromNs) * 1e-9 : 0.0;
   lastNs_ = std::max(lastNs_, timestampNs);
-  const double rate = rateLimitPxPerS(std::max(value_, target));
+  const double rate = rateLimitPxPerS(std::max(from, target));
   const double step = rate * dt;
-  value_ += std::clamp(target - value_, -step, step);
+  value_ = from + std::clamp(target - from, -step, step);
+  if (taken) {
+    taken_ = value_;
+    takenNs_ = std::max(takenNs_, timestampNs);
+  }
 
   // The trend, while the inliers of the window move consistently.
   trend_ = 0.0;

@@ -75,15 +75,20 @@ struct DisparityMeasurement {
 // median: s the median over the points of each point's median slope to the
 // others, a the median of the intercepts) and runs a Hampel test on the
 // residuals of that line: a measurement further than hampelK robust
-// standard deviations (1.4826 · median |residual|, at least 0.02 px) from
-// the line is an outlier and replaced by the filter's prediction for its
-// time (the last output moved along the trend). Residuals of a line, not of the window's median, so
+// standard deviations (1.4826 · median |residual|, at least 0.1 px: the
+// curvature of a climb's turn is not an outlier, a raised object's spike of a
+// pixel or more is) from the line is an outlier and replaced by the line's
+// value at its time; two outliers in a row on the same side of the line are
+// a turn of the ground, not spikes, and are taken from the second on.
+// Residuals of a line, not of the window's median, so
 // a climb is not taken for a run of outliers and an outlier during a climb is still caught. With
 // fewer measurements (or window < 4) the line is the window's median (a plain Hampel filter): three
 // points cannot tell a step from a ramp.
 //
 // The output then moves towards that value by at most the rate limit · dt
-// (rateLimitPxPerS(): from the platform's climb rate, see TrackerOptions).
+// (rateLimitPxPerS(): from the platform's climb rate, see TrackerOptions),
+// dt counted from the last measurement taken: an outlier's replacement is no
+// measurement, so after it the output may catch up with the ground.
 // The trend s is used for prediction only while the window's inliers move
 // consistently (every step between successive inliers larger than 0.02 px
 // and of one sign): a step in the ground height (a roof) is not extrapolated
@@ -137,6 +142,9 @@ class DisparityFilter {
   double trend_ = 0.0;
   double intervalS_ = 0.0;
   std::int64_t lastNs_ = 0;
+  int outlierSide_ = 0;  // side of the line of the last measurement, if an outlier
+  double taken_ = 0.0;   // the output at the last measurement taken (an inlier)
+  std::int64_t takenNs_ = 0;
 };
 
 // Measures the disparity of the ground between the reference camera and one

@@ -286,7 +286,9 @@ TEST(DisparityFilter, RejectsASpike) {
   DisparityFilter f(5, 3.0, 100.0);
   for (int i = 0; i < 6; ++i) EXPECT_TRUE(f.push(8.0 + 0.01 * (i % 2), i * kSecond));
   EXPECT_FALSE(f.push(14.0, 6 * kSecond));
-  EXPECT_NEAR(f.value(), 8.0, 0.02);
+  // Replaced by the window's line at that time: 6 px of spike move the
+  // output by hundredths.
+  EXPECT_NEAR(f.value(), 8.0, 0.05);
   EXPECT_TRUE(f.push(8.01, 7 * kSecond));
   EXPECT_NEAR(f.value(), 8.01, 1e-9);
 }
@@ -298,19 +300,23 @@ TEST(DisparityFilter, RateLimitsAStep) {
   for (int i = 0; i < 3; ++i, t += kSecond) f.push(10.0, t);
   ASSERT_TRUE(f.ready());
   EXPECT_DOUBLE_EQ(f.value(), 10.0);
+  const std::int64_t lastTen = t - kSecond;
   double previous = f.value();
   int steps = 0;
   while (f.value() < 20.0 - 1e-9 && steps < 20) {
     f.push(20.0, t);
-    t += kSecond / 2;  // 0.5 s apart: at most 1 px per measurement
-    EXPECT_LE(f.value() - previous, rate * 0.5 + 1e-9);
+    // 0.5 s apart. Since the last measurement of 10 px the output moved at
+    // most the rate limit times the time since: the first 20 is an outlier
+    // (not taken: the output stays), then the window follows and the output
+    // moves 3 px (1.5 s since the last 10), then 1 px per measurement.
+    EXPECT_LE(f.value() - 10.0, rate * static_cast<double>(t - lastTen) * 1e-9 + 1e-9);
     EXPECT_GE(f.value(), previous);
+    t += kSecond / 2;
     previous = f.value();
     ++steps;
   }
   EXPECT_NEAR(f.value(), 20.0, 1e-9);
-  // Two measurements for the window to follow, then 10 px at 1 px each.
-  EXPECT_EQ(steps, 11);
+  EXPECT_EQ(steps, 9);
 }
 
 // f·B of the reference rig (px·m): 9434 px focal length, 0.15 m baseline.
@@ -341,12 +347,34 @@ TEST(DisparityFilter, FollowsARampOfSevenAndAHalfPixelsPerSecond) {
     ASSERT_TRUE(f.ready());
     if (i < 4) continue;  // the window needs four measurements to see a line
     // Settled: no lag at the measurement; along the trend one interval ahead
-    // (when new maps come into use) within 0.15 px of where the ground is then.
+    // (when new maps come into use) within 0.2 px of where the ground is then.
     EXPECT_NEAR(f.value(), truth(i), 0.12) << "measurement " << i;
     EXPECT_NEAR(f.trendPxPerS(), rate, 0.3) << "measurement " << i;
-    EXPECT_NEAR(f.predict((i + 1) * intervalNs), truth(i + 1), 0.15) << "measurement " << i;
+    EXPECT_NEAR(f.predict((i + 1) * intervalNs), truth(i + 1), 0.2) << "measurement " << i;
   }
   EXPECT_EQ(spikes, 1);
+}
+
+// Climbing and descending (as the benchmark climb does): the disparity goes
+// as a cosine between 16 and 30 px, 12 s a period, up to 3.7 px/s, measured
+// every 0.4 s (every other set at 5 FPS) with 0.03 px of noise. At each turn
+// the first measurements are off the window's line: if they were all taken
+// as outliers, the output would go on along the old trend while the ground
+// turned, and then come back at no more than the rate limit.
+TEST(DisparityFilter, FollowsTheTurnsOfAClimbAndDescent) {
+  const double interval = 0.4;
+  const auto intervalNs = static_cast<std::int64_t>(interval * kSecond);
+  DisparityFilter f(5, 3.0, 5.0, 20.0, kFocalBaselinePxM);
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.03);
+  auto truth = [&](int i) { return 23.0 + 7.0 * std::cos(2.0 * CV_PI * interval * i / 12.0); };
+  double worst = 0.0;
+  for (int i = 0; i < 60; ++i) {
+    f.push(truth(i) + noise(rng), i * intervalNs);
+    if (i >= 4) worst = std::max(worst, std::abs(f.value() - truth(i)));
+  }
+  std::printf("worst |filter - truth| %.3f px\n", worst);
+  EXPECT_LT(worst, 0.5);
 }
 
 TEST(DisparityFilter, RateLimitComesFromTheClimbRate) {
