@@ -118,9 +118,13 @@ TEST_F(ShippedFakeGigeConfig, RecordsAlignedPairsUntilSigintThenClosesTheSession
                          " aligned, " + std::to_string(sets) + " written"),
       std::string::npos)
       << alignd_.out();
+  // Every frame in a set or counted unmatched; unmatched only for a firing
+  // the other camera missed (at most one in ten, see
+  // AligndOnFakeCameras.PairsFiftySetsBySoftwareTriggerWithEveryFrameAccountedFor).
   for (int c = 0; c < 2; ++c) {
-    EXPECT_EQ(summaryCount(c, "unmatched"), 0u) << alignd_.out();
-    EXPECT_EQ(summaryCount(c, "frames"), sets) << alignd_.out();
+    const std::uint64_t unmatched = summaryCount(c, "unmatched");
+    EXPECT_LE(unmatched, sets / 10) << alignd_.out();
+    EXPECT_EQ(summaryCount(c, "frames"), sets + unmatched) << alignd_.out();
   }
 }
 

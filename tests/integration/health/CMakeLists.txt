@@ -8,7 +8,7 @@ alignd_add_gtest(test_health_server
 
 alignd_add_gtest(test_health_daemon
   SOURCES daemon_health_test.cpp sd_notify_test.cpp systemd_unit_test.cpp
-  LIBS nlohmann_json::nlohmann_json
+  LIBS nlohmann_json::nlohmann_json alignd::test_support
   LABELS "integration"
   TIMEOUT 600)
 target_include_directories(test_health_daemon PRIVATE ${PROJECT_SOURCE_DIR})

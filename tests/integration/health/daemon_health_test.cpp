@@ -22,7 +22,7 @@ using nlohmann::json;
 using test::Daemon;
 using test::Flight;
 using test::LineClient;
-using test::TempDir;
+using TempDir = test::SocketTempDir;
 
 class DaemonHealthTest : public ::testing::Test {
  protected:
@@ -54,8 +54,8 @@ class DaemonHealthTest : public ::testing::Test {
   }
 
   test::CommandResult alignctl(const std::vector<std::string>& args, const Daemon& d) {
-    std::vector<std::string> argv = {test::binary("tools/alignctl/alignctl").string(), "--socket",
-                                     d.socket().string()};
+    std::vector<std::string> argv = {test::builtBinary("tools/alignctl/alignctl").string(),
+                                     "--socket", d.socket().string()};
     argv.insert(argv.end(), args.begin(), args.end());
     return test::run(argv, dir_.path());
   }
@@ -330,9 +330,9 @@ TEST_F(DaemonHealthTest, MalformedRequestsGetErrorReplies) {
 
 TEST_F(DaemonHealthTest, AlignctlSaysClearlyWhenTheDaemonIsNotReachable) {
   const auto missing = dir_.path() / "nobody" / "alignd.sock";
-  auto r = test::run(
-      {test::binary("tools/alignctl/alignctl").string(), "--socket", missing.string(), "status"},
-      dir_.path());
+  auto r = test::run({test::builtBinary("tools/alignctl/alignctl").string(), "--socket",
+                      missing.string(), "status"},
+                     dir_.path());
   EXPECT_EQ(r.code, 3);
   EXPECT_NE(r.err.find(missing.string()), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("is alignd running?"), std::string::npos) << r.err;
@@ -347,7 +347,7 @@ TEST_F(DaemonHealthTest, AlignctlSaysClearlyWhenTheDaemonIsNotReachable) {
     ASSERT_EQ(bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
     close(fd);
   }
-  r = test::run({test::binary("tools/alignctl/alignctl").string(), "--socket", stale.string(),
+  r = test::run({test::builtBinary("tools/alignctl/alignctl").string(), "--socket", stale.string(),
                  "set", "altitude", "80"},
                 dir_.path());
   EXPECT_EQ(r.code, 3);

@@ -17,6 +17,7 @@
 #include <map>
 #include <optional>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
@@ -29,7 +30,7 @@ extern char** environ;
 
 namespace alignd::test {
 
-inline std::filesystem::path binary(const std::string& relative) {
+inline std::filesystem::path builtBinary(const std::string& relative) {
   return std::filesystem::path(ALIGND_BINARY_DIR) / relative;
 }
 
@@ -138,15 +139,22 @@ struct Flight {
 
 // Renders a small flight once into `dir`/render (altitude 80 m). Empty
 // calibration path on failure (the caller asserts).
-inline Flight renderFlight(const std::filesystem::path& dir, std::string& log) {
-  const auto render = dir / "render";
-  const CommandResult r =
-      run({binary("tools/simulate/alignd-simulate").string(), "--out", render.string(), "--frames",
-           "12", "--width", "320", "--height", "256", "--supersample", "1", "--altitude", "80"},
-          dir);
-  log = r.out + r.err;
+// tests/support/process.h (alignd::test_support, not included here): the
+// flight rendered once per test run and shared by the builds, so a sanitizer
+// build does not render it with an instrumented simulator against this
+// header's 10 s command limit.
+std::filesystem::path cachedFlight(const std::vector<std::string>& simulatorArgs);
+
+inline Flight renderFlight(const std::filesystem::path& /*dir*/, std::string& log) {
   Flight f;
-  if (r.code != 0) return f;
+  std::filesystem::path render;
+  try {
+    render = cachedFlight({"--frames", "12", "--width", "320", "--height", "256", "--supersample",
+                           "1", "--altitude", "80"});
+  } catch (const std::exception& e) {
+    log = e.what();
+    return f;
+  }
   f.calibration = render / "calibration.yml";
   f.cam0 = render / "cam0";
   f.cam1 = render / "cam1";
@@ -189,7 +197,7 @@ class Daemon {
   Daemon(const std::filesystem::path& dir, const Flight& flight, std::vector<std::string> extra,
          const std::map<std::string, std::string>& env = {})
       : dir_(dir), socket_(dir / "alignd.sock"), out_(dir / "out") {
-    std::vector<std::string> argv = {binary("daemon/app/alignd").string(),
+    std::vector<std::string> argv = {builtBinary("daemon/app/alignd").string(),
                                      "replay",
                                      "--calibration",
                                      flight.calibration.string(),

@@ -25,7 +25,7 @@ namespace {
 
 using test::LineClient;
 using test::RecordingProvider;
-using test::TempDir;
+using TempDir = test::SocketTempDir;
 
 class HealthServerTest : public ::testing::Test {
  protected:

@@ -20,7 +20,7 @@
 namespace alignd {
 namespace {
 
-using test::TempDir;
+using TempDir = test::SocketTempDir;
 
 // A bound AF_UNIX datagram socket: what systemd listens on.
 class NotifySocket {

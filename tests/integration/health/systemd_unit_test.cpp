@@ -27,7 +27,7 @@ std::filesystem::path unitForTest(const std::filesystem::path& dir) {
   const std::string from = "ExecStart=/usr/bin/alignd";
   const auto at = text.find(from);
   if (at == std::string::npos) return {};
-  text.replace(at, from.size(), "ExecStart=" + test::binary("daemon/app/alignd").string());
+  text.replace(at, from.size(), "ExecStart=" + test::builtBinary("daemon/app/alignd").string());
   const auto path = dir / "alignd.service";
   std::ofstream(path) << text;
   return path;
@@ -36,7 +36,7 @@ std::filesystem::path unitForTest(const std::filesystem::path& dir) {
 TEST(SystemdUnitTest, VerifyPasses) {
   const std::string analyze = systemdAnalyze();
   if (analyze.empty()) GTEST_SKIP() << "systemd-analyze is not installed (package systemd)";
-  test::TempDir dir;
+  test::SocketTempDir dir;
   const auto unit = unitForTest(dir.path());
   ASSERT_FALSE(unit.empty()) << "no ExecStart=/usr/bin/alignd in systemd/alignd.service";
   const auto r = test::run({analyze, "verify", unit.string()}, dir.path());
@@ -47,7 +47,7 @@ TEST(SystemdUnitTest, VerifyPasses) {
 TEST(SystemdUnitTest, SecurityExposureIsThreeOrBetter) {
   const std::string analyze = systemdAnalyze();
   if (analyze.empty()) GTEST_SKIP() << "systemd-analyze is not installed (package systemd)";
-  test::TempDir dir;
+  test::SocketTempDir dir;
   const auto unit = unitForTest(dir.path());
   ASSERT_FALSE(unit.empty());
   const auto r =

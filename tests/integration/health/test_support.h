@@ -28,13 +28,16 @@ namespace alignd::test {
 // Generous bound on any one wait: a liveness limit, not a speed requirement.
 constexpr int kWaitMs = 10'000;
 
-class TempDir {
+// (Not tests/support's TempDir: the health server test links none of
+// alignd::test_support, and one name for two classes in one binary would be
+// an ODR violation in the daemon test, which links both.)
+class SocketTempDir {
  public:
-  TempDir() {
+  SocketTempDir() {
     char tmpl[] = "/tmp/alignd-health-XXXXXX";
     if (mkdtemp(tmpl) != nullptr) path_ = tmpl;
   }
-  ~TempDir() {
+  ~SocketTempDir() {
     std::error_code ec;
     std::filesystem::remove_all(path_, ec);
   }
