@@ -229,7 +229,7 @@ bool DisparityFilter::push(double d, std::int64_t timestampNs) {
     outlierSide_ = 0;
   }
   ring_[static_cast<std::size_t>((next_ - 1 + capacity) % capacity)].inlier = inlier;
-  // An outlier is replaced by where the filter expected this measurement.
+  // An outlier is replaced by the window line's value at its time.
   const double target = inlier ? d : a;
   intervalS_ = hadPrevious && timestampNs > previousNs
                    ? static_cast<double>(timestampNs - previousNs) * 1e-9
@@ -247,18 +247,17 @@ bool DisparityFilter::push(double d, std::int64_t timestampNs) {
     return inlier;
   }
   // The rate limit: how far the ground can have moved since the last
-  // measurement taken. An outlier's replacement (the old trend extrapolated)
-  // is no measurement: after a turn the output may then move back by as much
-  // as the ground could have moved since, not one interval's worth.
-  const bool taken = inlier;
-  const double from = taken ? taken_ : value_;
-  const std::int64_t fromNs = taken ? takenNs_ : lastNs_;
+  // measurement taken. An outlier's replacement (the line's value) is no
+  // measurement: after a turn the output may then move by as much as the
+  // ground could have moved since, not one interval's worth.
+  const double from = inlier ? taken_ : value_;
+  const std::int64_t fromNs = inlier ? takenNs_ : lastNs_;
   const double dt = timestampNs > fromNs ? static_cast<double>(timestampNs - fromNs) * 1e-9 : 0.0;
   lastNs_ = std::max(lastNs_, timestampNs);
   const double rate = rateLimitPxPerS(std::max(from, target));
   const double step = rate * dt;
   value_ = from + std::clamp(target - from, -step, step);
-  if (taken) {
+  if (inlier) {
     taken_ = value_;
     takenNs_ = std::max(takenNs_, timestampNs);
   }
