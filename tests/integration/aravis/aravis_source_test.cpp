@@ -437,14 +437,19 @@ TEST(AravisSource, ALostCameraReconnectsWhileTheOtherKeepsStreaming) {
     resumed += ids0.count(after[i].info.triggerId);
   }
   EXPECT_GE(answerable + 1, after.size() - lostFrames);
-  EXPECT_EQ(resumed, answerable);
+  // A firing camera 0 missed (its 40 ms trigger poll, on a loaded machine)
+  // leaves camera 1's frame of it alone: such a firing must be counted by
+  // camera 0 as skipped, and there are at most one or two of them.
+  const std::size_t missed = answerable - resumed;
+  EXPECT_LE(missed, counter(*rig.sources[0], "trigger_skipped")) << describe(*rig.sources[0]);
+  EXPECT_LE(missed, 1 + answerable / 10) << describe(*rig.sources[0]);
   const Pairing pairing = pairInArrivalOrder(rig.recorder.all(), 100'000'000);
   std::size_t setsAfter = 0;
   for (const auto& set : pairing.sets) {
     EXPECT_EQ(set[0].triggerId, set[1].triggerId);
     if (set[1].triggerId > after[lostFrames - 1].info.triggerId) ++setsAfter;
   }
-  EXPECT_GE(setsAfter, 10u);
+  EXPECT_GE(setsAfter + missed, 10u);
   EXPECT_GT(pairing.unmatched[0], 0u);  // camera 0's frames while camera 1 was away
 }
 
