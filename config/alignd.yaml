@@ -142,6 +142,11 @@ pipeline:
   # The remap kernel: fast (SIMD through Highway, bit-identical to cv::remap
   # on the same fixed-point maps, several times cheaper) or opencv (cv::remap).
   remap: fast               # default fast
+  # OpenCV's worker threads for the remaps, map building and the tracker:
+  # 1 = each stage on its own thread (the least CPU per set; the real-time
+  # placement below then covers the remap), 0 = one per core (shorter align
+  # time, more CPU), or a count up to 256 (default 1).
+  worker_threads: 1
   pairing_tolerance_ms: 0   # frames closer than this pair; 0 = a quarter of the frame period (default 0)
   pairing_max_wait_ms: 0    # live: how long a frame waits for its partners; 0 = two frame periods
 

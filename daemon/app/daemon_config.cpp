@@ -122,6 +122,7 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
   c.pipeline.pairingToleranceNs =
       static_cast<std::int64_t>(p.number("pairing_tolerance_ms", 0.0, 0.0, 10000.0) * 1e6);
   c.pipeline.remapper = p.choice("remap", "fast", {"fast", "opencv"});
+  c.pipeline.workerThreads = static_cast<int>(p.integer("worker_threads", 1, 0, 256));
   c.pipeline.pairingMaxWaitNs =
       static_cast<std::int64_t>(p.number("pairing_max_wait_ms", 0.0, 0.0, 60000.0) * 1e6);
   p.finish();

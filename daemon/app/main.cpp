@@ -156,6 +156,12 @@ int main(int argc, char** argv) {
   std::string remapper = "fast";
   replay->add_option("--remap", remapper, "remap kernel: fast (default) or opencv (cv::remap)")
       ->check(CLI::IsMember({"fast", "opencv"}));
+  int workerThreads = 1;
+  replay
+      ->add_option(
+          "--worker-threads", workerThreads,
+          "OpenCV worker threads: 1 (default) each stage on its own thread, 0 one per core")
+      ->check(CLI::Range(0, 256));
   std::string alignMode = "rectified";
   double passthroughPx = RectifyOptions{}.referencePassthroughMaxPx;
   replay
@@ -275,6 +281,7 @@ int main(int argc, char** argv) {
         overflow == "drop_newest" ? OverflowPolicy::kDropNewest : OverflowPolicy::kBlock;
     request.pipeline.injectWriteDelayMs = writeDelayMs;
     request.pipeline.remapper = remapper;
+    request.pipeline.workerThreads = workerThreads;
     request.align.mode = alignMode == "reference" ? AlignMode::kReference : AlignMode::kRectified;
     request.align.referencePassthroughMaxPx = passthroughPx;
     request.storage.root = outDir;

@@ -4,6 +4,8 @@
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
+#include <opencv2/core/utility.hpp>
+
 #include <cstdio>
 #include <thread>
 
@@ -137,6 +139,10 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
 }  // namespace
 
 int runAlignment(RunRequest request) {
+#if !defined(__SANITIZE_THREAD__)  // under TSan main() keeps OpenCV on the calling thread
+  cv::setNumThreads(request.pipeline.workerThreads == 0 ? -1 : request.pipeline.workerThreads);
+  spdlog::info("OpenCV worker threads: {}", cv::getNumThreads());
+#endif
   auto calibration = request.calibrationExtrinsics.empty()
                          ? loadCalibration(request.calibration)
                          : loadCalibration(request.calibration, request.calibrationExtrinsics);

@@ -39,6 +39,12 @@ struct PipelineOptions {
   // The remap kernel behind every map: "fast" (SIMD, the same result as
   // cv::remap, see daemon/remap) or "opencv" (cv::remap itself).
   std::string remapper = "fast";
+  // Threads of OpenCV's worker pool (cv::setNumThreads, process-wide: the
+  // remaps, map building, the tracker). 1: every stage runs its work on its own
+  // thread, which costs the least CPU per set and keeps the real-time placement
+  // of the align thread in force (the pool's workers have none); 0: one worker
+  // per core (OpenCV's default), a shorter align time for more CPU.
+  int workerThreads = 1;
   // Pairing tolerance; 0 = a quarter of the sources' frame period (5 FPS if unknown).
   std::int64_t pairingToleranceNs = 0;
   // How long a frame waits for its partners (live mode); 0 = two frame periods.

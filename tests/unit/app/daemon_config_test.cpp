@@ -43,6 +43,7 @@ TEST(DaemonConfig, GoodConfigParsesWithDefaults) {
   EXPECT_EQ(c->storage.format, ImageFormat::kTiff);
   EXPECT_EQ(c->storage.cameras, 2);
   EXPECT_EQ(c->pipeline.overflow, OverflowPolicy::kBlock);  // all replay
+  EXPECT_EQ(c->pipeline.workerThreads, 1);
   EXPECT_EQ(c->socketPath, "/run/alignd/alignd.sock");
 }
 
@@ -121,7 +122,10 @@ INSTANTIATE_TEST_SUITE_P(
                 "storage: {root: out}\npipeline: {overflow: sometimes}", "pipeline.overflow",
                 "expected one of"},
         BadCase{"storage: {root: out, format: tiff}", "storage: {root: out, png_level: 12}",
-                "storage.png_level", "must be within"}));
+                "storage.png_level", "must be within"},
+        BadCase{"storage: {root: out, format: tiff}",
+                "storage: {root: out}\npipeline: {worker_threads: -1}", "pipeline.worker_threads",
+                "must be within"}));
 
 TEST(DaemonConfig, NotYamlAndMissingFileAreClearErrors) {
   auto c = parse("cameras: [unclosed");
