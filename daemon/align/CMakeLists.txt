@@ -13,5 +13,8 @@ add_library(alignd_tracking STATIC
   disparity_tracker.cpp
   quality.cpp)
 add_library(alignd::tracking ALIAS alignd_tracking)
-target_link_libraries(alignd_tracking PUBLIC alignd::core opencv_core opencv_imgproc)
+# FFTW (single precision) for the tracker's DFTs: planned once, executed without allocating.
+pkg_check_modules(FFTW3F REQUIRED IMPORTED_TARGET GLOBAL fftw3f)
+target_link_libraries(alignd_tracking PUBLIC alignd::core opencv_core opencv_imgproc
+                      PRIVATE PkgConfig::FFTW3F)
 alignd_set_warnings(alignd_tracking)

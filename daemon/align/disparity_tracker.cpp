@@ -1,7 +1,12 @@
 #include "daemon/align/disparity_tracker.h"
 
+#include <fftw3.h>
+
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <mutex>
 #include <string>
 
 #include <opencv2/imgproc.hpp>
@@ -11,6 +16,73 @@ namespace alignd {
 namespace {
 
 constexpr int kRefinements = 2;  // resample-and-correlate passes after the first
+constexpr int kLanczosTaps = 8;
+constexpr int kLanczosAnchor = 3;  // tap i sits at offset i - 3
+
+// FFTW's planner (plan creation and destruction) is not thread safe, the
+// execution of a plan is: every tracker plans and destroys under this mutex.
+std::mutex& fftwPlannerMutex() {
+  static std::mutex m;
+  return m;
+}
+
+// BORDER_REFLECT_101 (cv::borderInterpolate's rule), len >= 1.
+int reflect101(int p, int len) {
+  if (len == 1) return 0;
+  while (p < 0 || p >= len) p = p < 0 ? -p : 2 * len - 2 - p;
+  return p;
+}
+
+// One row of the pyramid's horizontal pass: row[x] from src[2x - 2 .. 2x + 2].
+// The order of the additions is cv::pyrDown's vectorised one; for integer
+// input every partial sum is exact anyway.
+template <typename T>
+void pyrDownRow(const T* src, int srcWidth, float* row, int width) {
+  auto at = [&](int x) { return static_cast<float>(src[reflect101(x, srcWidth)]); };
+  auto tap = [](float s0, float s1, float s2, float s3, float s4) {
+    return s2 * 6.0f + ((s1 + s3) * 4.0f + (s0 + s4));
+  };
+  // Columns whose five taps lie inside the row: 2x - 2 >= 0 and 2x + 2 < srcWidth.
+  const int first = std::min(1, width);
+  const int last = std::clamp((srcWidth - 3) / 2 + 1, first, width);
+  for (int x = 0; x < first; ++x) {
+    row[x] = tap(at(2 * x - 2), at(2 * x - 1), at(2 * x), at(2 * x + 1), at(2 * x + 2));
+  }
+  for (int x = first; x < last; ++x) {
+    const T* s = src + 2 * x;
+    row[x] = tap(static_cast<float>(s[-2]), static_cast<float>(s[-1]), static_cast<float>(s[0]),
+                 static_cast<float>(s[1]), static_cast<float>(s[2]));
+  }
+  for (int x = last; x < width; ++x) {
+    row[x] = tap(at(2 * x - 2), at(2 * x - 1), at(2 * x), at(2 * x + 1), at(2 * x + 2));
+  }
+}
+
+template <typename T>
+void pyrDownImpl(const cv::Mat& src, cv::Mat& dst, float* ring) {
+  const int w = dst.cols;
+  // ring holds the horizontal pass of source rows sy, in slot (sy + 5) % 5
+  // (sy from -2: reflected rows are rows too).
+  int next = -2;  // the next source row to filter
+  for (int y = 0; y < dst.rows; ++y) {
+    for (; next <= 2 * y + 2; ++next) {
+      const int sy = reflect101(next, src.rows);
+      pyrDownRow(src.ptr<T>(sy), src.cols, ring + static_cast<std::ptrdiff_t>((next + 5) % 5) * w,
+                 w);
+    }
+    const float* r[5];
+    for (int k = 0; k < 5; ++k) {
+      r[k] = ring + static_cast<std::ptrdiff_t>((2 * y - 2 + k + 5) % 5) * w;
+    }
+    float* out = dst.ptr<float>(y);
+    constexpr float kScale = 1.0f / 256.0f;
+    for (int x = 0; x < w; ++x) {
+      out[x] =
+          ((r[1][x] + r[3][x] + r[2][x]) * 4.0f + ((r[0][x] + r[4][x]) + (r[2][x] + r[2][x]))) *
+          kScale;
+    }
+  }
+}
 
 std::string num(double v) {
   char buf[32];
@@ -65,6 +137,73 @@ void lanczos4(double f, float* taps) {
 }
 
 }  // namespace
+
+bool pyrDownToFloat(const cv::Mat& src, cv::Mat& dst, std::span<float> rows) {
+  if (src.empty() || dst.type() != CV_32FC1 || std::abs(dst.cols * 2 - src.cols) > 2 ||
+      std::abs(dst.rows * 2 - src.rows) > 2 || dst.cols <= 0 || dst.rows <= 0 ||
+      rows.size() < static_cast<std::size_t>(5 * dst.cols)) {
+    return false;
+  }
+  switch (src.type()) {
+    case CV_8UC1:
+      pyrDownImpl<std::uint8_t>(src, dst, rows.data());
+      return true;
+    case CV_16UC1:
+      pyrDownImpl<std::uint16_t>(src, dst, rows.data());
+      return true;
+    case CV_32FC1:
+      pyrDownImpl<float>(src, dst, rows.data());
+      return true;
+    default:
+      return false;
+  }
+}
+
+bool separableFilter(const cv::Mat& src, std::span<const float> kx, std::span<const float> ky,
+                     cv::Point anchor, cv::Point origin, cv::Mat& dst, std::span<float> rows) {
+  const int w = dst.cols;
+  const int h = dst.rows;
+  const int nx = static_cast<int>(kx.size());
+  const int ny = static_cast<int>(ky.size());
+  if (src.type() != CV_32FC1 || dst.type() != CV_32FC1 || src.empty() || nx == 0 || ny == 0 ||
+      rows.size() < static_cast<std::size_t>((h + ny - 1) * w)) {
+    return false;
+  }
+  const int x0 = origin.x - anchor.x;  // source column of tap 0 for output column 0
+  const bool inside = x0 >= 0 && x0 + w - 1 + nx - 1 < src.cols;
+  for (int r = 0; r < h + ny - 1; ++r) {
+    const int sy = std::clamp(origin.y - anchor.y + r, 0, src.rows - 1);
+    const float* s = src.ptr<float>(sy);
+    float* out = rows.data() + static_cast<std::ptrdiff_t>(r) * w;
+    if (inside) {
+      for (int x = 0; x < w; ++x) {
+        const float* p = s + x0 + x;
+        float acc = kx[0] * p[0];
+        for (int i = 1; i < nx; ++i) acc += kx[static_cast<std::size_t>(i)] * p[i];
+        out[x] = acc;
+      }
+    } else {
+      for (int x = 0; x < w; ++x) {
+        float acc = 0.0f;
+        for (int i = 0; i < nx; ++i) {
+          acc += kx[static_cast<std::size_t>(i)] * s[std::clamp(x0 + x + i, 0, src.cols - 1)];
+        }
+        out[x] = acc;
+      }
+    }
+  }
+  for (int y = 0; y < h; ++y) {
+    float* out = dst.ptr<float>(y);
+    const float* first = rows.data() + static_cast<std::ptrdiff_t>(y) * w;
+    for (int x = 0; x < w; ++x) out[x] = ky[0] * first[x];
+    for (int j = 1; j < ny; ++j) {
+      const float k = ky[static_cast<std::size_t>(j)];
+      const float* in = first + static_cast<std::ptrdiff_t>(j) * w;
+      for (int x = 0; x < w; ++x) out[x] += k * in[x];
+    }
+  }
+  return true;
+}
 
 Status validateTrackerOptions(const TrackerOptions& o) {
   auto bad = [](const char* key, const std::string& why) {
@@ -290,6 +429,64 @@ bool DisparityFilter::push(double d, std::int64_t timestampNs) {
 
 // --- DisparityTracker -------------------------------------------------------
 
+// The forward (real to half-spectrum) and inverse plans of one n x n tile and
+// the buffers they run on, all from fftwf_malloc (SIMD aligned, as the
+// new-array execute functions require of every array they are given).
+struct DisparityTracker::Fft {
+  int n = 0;
+  float* tileA = nullptr;  // n x n
+  float* tileB = nullptr;
+  float* corr = nullptr;
+  fftwf_complex* specA = nullptr;  // n x (n / 2 + 1)
+  fftwf_complex* specB = nullptr;
+  fftwf_complex* cross = nullptr;
+  fftwf_plan forward = nullptr;  // tileA -> specA (run on tileB -> specB too)
+  fftwf_plan inverse = nullptr;  // cross -> corr (overwrites cross)
+};
+
+void DisparityTracker::FftDeleter::operator()(Fft* fft) const {
+  if (fft == nullptr) return;
+  {
+    std::lock_guard<std::mutex> lock(fftwPlannerMutex());
+    if (fft->forward != nullptr) fftwf_destroy_plan(fft->forward);
+    if (fft->inverse != nullptr) fftwf_destroy_plan(fft->inverse);
+  }
+  fftwf_free(fft->tileA);
+  fftwf_free(fft->tileB);
+  fftwf_free(fft->corr);
+  fftwf_free(fft->specA);
+  fftwf_free(fft->specB);
+  fftwf_free(fft->cross);
+  delete fft;
+}
+
+std::unique_ptr<DisparityTracker::Fft, DisparityTracker::FftDeleter> DisparityTracker::makeFft(
+    int n) {
+  std::unique_ptr<Fft, FftDeleter> fft(new Fft);
+  fft->n = n;
+  const auto real = static_cast<std::size_t>(n) * static_cast<std::size_t>(n);
+  const auto half = static_cast<std::size_t>(n) * static_cast<std::size_t>(n / 2 + 1);
+  fft->tileA = fftwf_alloc_real(real);
+  fft->tileB = fftwf_alloc_real(real);
+  fft->corr = fftwf_alloc_real(real);
+  fft->specA = fftwf_alloc_complex(half);
+  fft->specB = fftwf_alloc_complex(half);
+  fft->cross = fftwf_alloc_complex(half);
+  if (fft->tileA == nullptr || fft->tileB == nullptr || fft->corr == nullptr ||
+      fft->specA == nullptr || fft->specB == nullptr || fft->cross == nullptr) {
+    return nullptr;
+  }
+  std::fill(fft->tileA, fft->tileA + real, 0.0f);
+  std::fill(fft->tileB, fft->tileB + real, 0.0f);
+  std::fill(fft->corr, fft->corr + real, 0.0f);
+  std::lock_guard<std::mutex> lock(fftwPlannerMutex());
+  // FFTW_ESTIMATE: the planner does not run (or overwrite) the arrays.
+  fft->forward = fftwf_plan_dft_r2c_2d(n, n, fft->tileA, fft->specA, FFTW_ESTIMATE);
+  fft->inverse = fftwf_plan_dft_c2r_2d(n, n, fft->cross, fft->corr, FFTW_ESTIMATE);
+  if (fft->forward == nullptr || fft->inverse == nullptr) return nullptr;
+  return fft;
+}
+
 Result<DisparityTracker> DisparityTracker::create(const TrackerOptions& options, cv::Size imageSize,
                                                   int imageType, cv::Vec2d shiftPerPixel,
                                                   double initialDisparityPx) {
@@ -311,11 +508,18 @@ Result<DisparityTracker> DisparityTracker::create(const TrackerOptions& options,
   if (!std::isfinite(initialDisparityPx)) {
     return Status::error("disparity tracker: initial disparity is not finite");
   }
-  return DisparityTracker(options, imageSize, imageType, shiftPerPixel, initialDisparityPx);
+  auto fft = makeFft(options.tileSize);
+  if (fft == nullptr) {
+    return Status::error("disparity tracker: no FFTW plan for tile_size " +
+                         std::to_string(options.tileSize));
+  }
+  return DisparityTracker(options, imageSize, imageType, shiftPerPixel, initialDisparityPx,
+                          std::move(fft));
 }
 
 DisparityTracker::DisparityTracker(const TrackerOptions& options, cv::Size imageSize, int imageType,
-                                   cv::Vec2d shiftPerPixel, double initialDisparityPx)
+                                   cv::Vec2d shiftPerPixel, double initialDisparityPx,
+                                   std::unique_ptr<Fft, FftDeleter> fft)
     : options_(options),
       imageSize_(imageSize),
       imageType_(imageType),
@@ -323,12 +527,11 @@ DisparityTracker::DisparityTracker(const TrackerOptions& options, cv::Size image
       perPixel_(cv::norm(shiftPerPixel)),
       filter_(options.window, options.hampelK, options.maxRatePxPerS, options.maxClimbRateMps,
               options.focalBaselinePxM),
-      requested_(initialDisparityPx) {
+      requested_(initialDisparityPx),
+      fft_(std::move(fft)) {
   const int k = options.downscale;
   const int t = options.tileSize;
   const cv::Size small(imageSize.width / k, imageSize.height / k);
-  fullRef_.create(imageSize, CV_32F);
-  fullOther_.create(imageSize, CV_32F);
   if (k == 4) {
     halfRef_.create(imageSize.height / 2, imageSize.width / 2, CV_32F);
     halfOther_.create(imageSize.height / 2, imageSize.width / 2, CV_32F);
@@ -336,15 +539,9 @@ DisparityTracker::DisparityTracker(const TrackerOptions& options, cv::Size image
   bandRef_.create(small, CV_32F);
   bandOther_.create(small, CV_32F);
   cv::createHanningWindow(hann_, cv::Size(t, t), CV_32F);
-  tileA_.create(t, t, CV_32F);
-  tileB_.create(t, t, CV_32F);
-  shiftedBig_.create(t + t / 2, t + t / 2, CV_32F);
-  kernelX_.create(1, 8, CV_32F);
-  kernelY_.create(1, 8, CV_32F);
-  specA_.create(t, t, CV_32FC2);
-  specB_.create(t, t, CV_32FC2);
-  cross_.create(t, t, CV_32FC2);
-  corr_.create(t, t, CV_32F);
+  shifted_.create(t, t, CV_32F);
+  pyramidRows_.resize(static_cast<std::size_t>(5 * (imageSize.width / 2 + 1)));
+  filterRows_.resize(static_cast<std::size_t>((t + kLanczosTaps - 1) * t));
   const int margin = t / 4;
   const std::size_t maxTiles = static_cast<std::size_t>(((small.width - 2 * margin) / t) *
                                                         ((small.height - 2 * margin) / t));
@@ -397,32 +594,48 @@ double DisparityTracker::horizonS() const {
 // unrelated tiles, tens for a match).
 cv::Point2d DisparityTracker::phaseCorrelate(const cv::Mat& a, const cv::Mat& b, double* energy,
                                              double* peakRatio) {
-  const cv::Scalar ma = cv::mean(a);
-  const cv::Scalar mb = cv::mean(b);
-  cv::subtract(a, ma, tileA_);
-  cv::multiply(tileA_, hann_, tileA_);
-  cv::subtract(b, mb, tileB_);
-  cv::multiply(tileB_, hann_, tileB_);
-  cv::dft(tileA_, specA_, cv::DFT_COMPLEX_OUTPUT);
-  cv::dft(tileB_, specB_, cv::DFT_COMPLEX_OUTPUT);
-  cv::mulSpectrums(specB_, specA_, cross_, 0, true);  // B · conj(A)
-  for (int y = 0; y < cross_.rows; ++y) {
-    auto* p = cross_.ptr<cv::Vec2f>(y);
-    for (int x = 0; x < cross_.cols; ++x) {
-      const float m = std::sqrt(p[x][0] * p[x][0] + p[x][1] * p[x][1]);
-      p[x] = m > 1e-12f ? p[x] / m : cv::Vec2f(0.0f, 0.0f);
+  Fft& f = *fft_;
+  const int n = f.n;
+  const cv::Mat corr(n, n, CV_32F, f.corr);  // a header on the FFT's buffer
+  // Mean removed, then the Hann window, in float. (Not cv::subtract with a
+  // Scalar: on a continuous tile it allocates its scalar block.)
+  auto windowed = [&](const cv::Mat& in, float* out) {
+    const auto mean = static_cast<float>(cv::mean(in)[0]);
+    for (int y = 0; y < n; ++y) {
+      const float* src = in.ptr<float>(y);
+      const float* w = hann_.ptr<float>(y);
+      float* dst = out + static_cast<std::ptrdiff_t>(y) * n;
+      for (int x = 0; x < n; ++x) dst[x] = (src[x] - mean) * w[x];
     }
+  };
+  windowed(a, f.tileA);
+  windowed(b, f.tileB);
+  fftwf_execute_dft_r2c(f.forward, f.tileA, f.specA);
+  fftwf_execute_dft_r2c(f.forward, f.tileB, f.specB);
+  // B · conj(A), whitened, over the half spectrum (the other half is its
+  // conjugate mirror: the inverse of a real signal's spectrum), and the
+  // inverse's 1 / n² folded in.
+  const float scale = 1.0f / static_cast<float>(n * n);
+  const int bins = n * (n / 2 + 1);
+  for (int i = 0; i < bins; ++i) {
+    const float ar = f.specA[i][0], ai = f.specA[i][1];
+    const float br = f.specB[i][0], bi = f.specB[i][1];
+    const float re = br * ar + bi * ai;
+    const float im = bi * ar - br * ai;
+    const float m = std::sqrt(re * re + im * im);
+    const float g = m > 1e-12f ? scale / m : 0.0f;
+    f.cross[i][0] = re * g;
+    f.cross[i][1] = im * g;
   }
-  cv::dft(cross_, corr_, cv::DFT_INVERSE | cv::DFT_SCALE | cv::DFT_REAL_OUTPUT);
+  fftwf_execute_dft_c2r(f.inverse, f.cross, f.corr);
   cv::Point peak;
   double peakValue = 0.0;
-  cv::minMaxLoc(corr_, nullptr, &peakValue, nullptr, &peak);
-  const int n = corr_.cols;
+  cv::minMaxLoc(corr, nullptr, &peakValue, nullptr, &peak);
   double side = 0.0, side2 = 0.0;
   int sideCount = 0;
   for (int y = 0; y < n; ++y) {
     const int dy = std::min((y - peak.y + n) % n, (peak.y - y + n) % n);
-    const float* row = corr_.ptr<float>(y);
+    const float* row = corr.ptr<float>(y);
     for (int x = 0; x < n; ++x) {
       const int dx = std::min((x - peak.x + n) % n, (peak.x - x + n) % n);
       if (dx <= 2 && dy <= 2) continue;
@@ -439,7 +652,7 @@ cv::Point2d DisparityTracker::phaseCorrelate(const cv::Mat& a, const cv::Mat& b,
     const int yy = (peak.y + dy + n) % n;
     for (int dx = -1; dx <= 1; ++dx) {
       const int xx = (peak.x + dx + n) % n;
-      const double v = std::max(0.0f, corr_.at<float>(yy, xx));
+      const double v = std::max(0.0f, corr.at<float>(yy, xx));
       sum += v;
       sx += v * dx;
       sy += v * dy;
@@ -469,22 +682,21 @@ bool DisparityTracker::correlate(const cv::Mat& ref, const cv::Mat& other, cv::P
 
   double ratio = 0.0;
   cv::Point2d s = phaseCorrelate(a, b, energy, &ratio);
-  const int side = t + 2 * margin;
-  const cv::Mat source = other(cv::Rect(tl.x - margin, tl.y - margin, side, side));
   for (int pass = 0; pass < kRefinements; ++pass) {
     if (std::abs(s.x) > margin - 5 || std::abs(s.y) > margin - 5) break;
     // shifted(x) = other(x + s): what `other` looks like with the shift
     // undone, by a separable Lanczos-4 filter for the fractional part and an
     // integer offset of the window for the rest.
+    // Only the t x t window at the integer offset is filtered; its taps stay
+    // within the margin, inside `other`.
     const double ix = std::floor(s.x);
     const double iy = std::floor(s.y);
-    lanczos4(s.x - ix, kernelX_.ptr<float>());
-    lanczos4(s.y - iy, kernelY_.ptr<float>());
-    cv::sepFilter2D(source, shiftedBig_, CV_32F, kernelX_, kernelY_, cv::Point(3, 3), 0.0,
-                    cv::BORDER_REPLICATE);
-    const cv::Mat shifted =
-        shiftedBig_(cv::Rect(margin + static_cast<int>(ix), margin + static_cast<int>(iy), t, t));
-    s += phaseCorrelate(a, shifted, energy, &ratio);
+    lanczos4(s.x - ix, kernelX_.data());
+    lanczos4(s.y - iy, kernelY_.data());
+    separableFilter(other, kernelX_, kernelY_, cv::Point(kLanczosAnchor, kLanczosAnchor),
+                    cv::Point(tl.x + static_cast<int>(ix), tl.y + static_cast<int>(iy)), shifted_,
+                    filterRows_);
+    s += phaseCorrelate(a, shifted_, energy, &ratio);
   }
   *shift = s;
   return *energy >= options_.minConfidence && ratio >= options_.minPeakRatio;
@@ -515,23 +727,23 @@ DisparityMeasurement DisparityTracker::measure(const cv::Mat& reference, const c
   const cv::Rect smallRect(cv::Point(0, 0), small);
   cv::Mat ref = bandRef_(smallRect);
   cv::Mat oth = bandOther_(smallRect);
-  // Float first, then the pyramid: rounding the smoothed copy to the input
-  // depth would add quantisation noise to faint texture.
-  cv::Mat fullR = fullRef_(cv::Rect(cv::Point(0, 0), roi.size()));
-  cv::Mat fullO = fullOther_(cv::Rect(cv::Point(0, 0), roi.size()));
-  reference(roi).convertTo(k == 1 ? ref : fullR, CV_32F);
-  other(roi).convertTo(k == 1 ? oth : fullO, CV_32F);
-  if (k == 2) {
-    cv::pyrDown(fullR, ref, small);
-    cv::pyrDown(fullO, oth, small);
-  } else if (k == 4) {
+  // The pyramid in float: rounding the smoothed copy to the input depth would
+  // add quantisation noise to faint texture. (pyrDownToFloat of the integer
+  // image is exactly cv::pyrDown of its float copy.)
+  if (k == 1) {
+    reference(roi).convertTo(ref, CV_32F);
+    other(roi).convertTo(oth, CV_32F);
+  } else if (k == 2) {
+    pyrDownToFloat(reference(roi), ref, pyramidRows_);
+    pyrDownToFloat(other(roi), oth, pyramidRows_);
+  } else {
     const cv::Rect halfRect(0, 0, roi.width / 2, roi.height / 2);
     cv::Mat halfR = halfRef_(halfRect);
     cv::Mat halfO = halfOther_(halfRect);
-    cv::pyrDown(fullR, halfR, halfRect.size());
-    cv::pyrDown(fullO, halfO, halfRect.size());
-    cv::pyrDown(halfR, ref, small);
-    cv::pyrDown(halfO, oth, small);
+    pyrDownToFloat(reference(roi), halfR, pyramidRows_);
+    pyrDownToFloat(other(roi), halfO, pyramidRows_);
+    pyrDownToFloat(halfR, ref, pyramidRows_);
+    pyrDownToFloat(halfO, oth, pyramidRows_);
   }
 
   // Lay the tile grid centred, keeping `margin` free on every side for the

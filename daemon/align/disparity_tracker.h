@@ -3,6 +3,8 @@
 #include <array>
 
 #include <cstdint>
+#include <memory>
+#include <span>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -176,14 +178,25 @@ class DisparityFilter {
 // quartile's (more than 2 · groundClusterPx lower) holding at least a tenth
 // of the tiles (and minTiles) is taken, the lowest such one.
 //
-// Buffers are sized at create() for the largest overlap (the image size);
-// steady state writes only into them (OpenCV's DFT keeps small internal
-// scratch of its own).
+// measure() and update() allocate nothing: buffers are sized at create() for
+// the largest overlap (the image size), the DFTs are FFTW plans made at
+// create() for the tile size on buffers the tracker owns (transfer full), and
+// the pyramid and the resampling filter are the allocation-free functions
+// below, not OpenCV's (whose pyrDown, sepFilter2D and dft allocate per call).
 //
 // Thread safety: none; one thread owns it (the tracker runs off the frame
 // path, on a copy or on frames it borrows for the duration of update()).
+// Trackers may be created and destroyed on any threads at once: FFTW's
+// planner, which is not thread safe, is serialised by one process-wide mutex.
+// Move-only.
 class DisparityTracker {
  public:
+  DisparityTracker(DisparityTracker&&) noexcept = default;
+  DisparityTracker& operator=(DisparityTracker&&) noexcept = default;
+  DisparityTracker(const DisparityTracker&) = delete;
+  DisparityTracker& operator=(const DisparityTracker&) = delete;
+  ~DisparityTracker() = default;
+
   // imageSize/imageType: of the aligned images (CV_8UC1 or CV_16UC1).
   // shiftPerPixel: RigAligner::shiftPerPixel(camera), the direction in which
   // the camera's principal point moves per pixel of disparity.
@@ -237,14 +250,26 @@ class DisparityTracker {
   void reset(double disparityPx);
   const TrackerOptions& options() const { return options_; }
 
+  // One Hann-windowed phase correlation of two tile_size x tile_size CV_32F
+  // tiles (views allowed): the shift s with b(x) ~ a(x - s), *energy the
+  // correlation mass of the 3x3 around the peak, *peakRatio the peak over the
+  // spread of the rest of the surface. The step measure() repeats per tile;
+  // public for its tests.
+  cv::Point2d phaseCorrelate(const cv::Mat& a, const cv::Mat& b, double* energy, double* peakRatio);
+
  private:
+  struct Fft;  // FFTW plans and their buffers
+  struct FftDeleter {
+    void operator()(Fft* fft) const;
+  };
   DisparityTracker(const TrackerOptions& options, cv::Size imageSize, int imageType,
-                   cv::Vec2d shiftPerPixel, double initialDisparityPx);
+                   cv::Vec2d shiftPerPixel, double initialDisparityPx,
+                   std::unique_ptr<Fft, FftDeleter> fft);
+  static std::unique_ptr<Fft, FftDeleter> makeFft(int n);
   // Shift (x, y) of `other` against `reference` within one tile, in pixels of
   // the measuring scale, with its peak energy. False if not confident.
   bool correlate(const cv::Mat& ref, const cv::Mat& other, cv::Point tl, cv::Point2d* shift,
                  double* energy);
-  cv::Point2d phaseCorrelate(const cv::Mat& a, const cv::Mat& b, double* energy, double* peakRatio);
 
   TrackerOptions options_;
   cv::Size imageSize_;
@@ -258,17 +283,40 @@ class DisparityTracker {
   std::size_t latencyNext_ = 0;
 
   // Pre-sized work buffers.
-  cv::Mat fullRef_, fullOther_;  // CV_32F, imageSize
-  cv::Mat halfRef_, halfOther_;  // CV_32F, imageSize / 2 (downscale 4 only)
-  cv::Mat bandRef_, bandOther_;  // CV_32F, imageSize / downscale
-  cv::Mat hann_;                 // tile x tile CV_32F
-  cv::Mat tileA_, tileB_;
-  cv::Mat shiftedBig_;             // (tile + 2 margin)^2 CV_32F
-  cv::Mat kernelX_, kernelY_;      // 1 x 8 CV_32F Lanczos-4 taps
-  cv::Mat specA_, specB_, cross_;  // CV_32FC2
-  cv::Mat corr_;
+  cv::Mat halfRef_, halfOther_;     // CV_32F, imageSize / 2 (downscale 4 only)
+  cv::Mat bandRef_, bandOther_;     // CV_32F, imageSize / downscale
+  cv::Mat hann_;                    // tile x tile CV_32F
+  cv::Mat shifted_;                 // tile x tile CV_32F: `other` resampled
+  std::array<float, 8> kernelX_{};  // Lanczos-4 taps
+  std::array<float, 8> kernelY_{};
+  std::vector<float> pyramidRows_;        // pyrDownToFloat's 5 rows
+  std::vector<float> filterRows_;         // separableFilter's rows
+  std::unique_ptr<Fft, FftDeleter> fft_;  // never null
   std::vector<double> values_, scratch_, energies_;
   std::vector<cv::Point2d> centres_;
 };
+
+// The allocation-free building blocks of DisparityTracker::measure(),
+// public for their tests.
+
+// cv::pyrDown (5x5 Gaussian [1 4 6 4 1]^2 / 256, BORDER_REFLECT_101) of a
+// CV_8UC1, CV_16UC1 or CV_32FC1 image into dst, a CV_32FC1 image sized as
+// cv::pyrDown allows (|2 dst - src| <= 2 in each dimension, e.g.
+// ((w + 1) / 2, (h + 1) / 2)). rows: scratch of at least 5 * dst.cols floats.
+// From 8- or 16-bit input every sum is an integer below 2^24, so the result is
+// exactly cv::pyrDown of the image converted to float, on any machine; from
+// float input it matches cv::pyrDown to rounding. Allocates nothing. False
+// (dst untouched) if the sizes, types or scratch do not fit.
+bool pyrDownToFloat(const cv::Mat& src, cv::Mat& dst, std::span<float> rows);
+
+// dst(y, x) = sum_j ky[j] * sum_i kx[i] * src(origin.y + y + j - anchor.y,
+//                                             origin.x + x + i - anchor.x)
+// for the dst.cols x dst.rows output whose top-left sits on `origin` of src,
+// src's edge pixels repeated beyond it (cv::sepFilter2D of the whole of src,
+// CV_32F, BORDER_REPLICATE, cropped at origin). src, dst: CV_32FC1. rows:
+// scratch of at least (dst.rows + ky.size() - 1) * dst.cols floats.
+// Allocates nothing. False (dst untouched) if types or scratch do not fit.
+bool separableFilter(const cv::Mat& src, std::span<const float> kx, std::span<const float> ky,
+                     cv::Point anchor, cv::Point origin, cv::Mat& dst, std::span<float> rows);
 
 }  // namespace alignd

@@ -368,8 +368,10 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
   const std::uint64_t warmUp = gCount.load();
   const std::uint64_t warmUpBytes = gBytes.load();
   gTraceBase.store(warmUp);
+  const std::uint64_t measuredAtOpen = pipeline.snapshot().tracker.measurements;
   const std::uint64_t closed = waitForWritten(kWarmupSets + kWindowSets);
   const std::uint64_t inWindow = gCount.load() - warmUp;
+  const std::uint64_t measuredInWindow = pipeline.snapshot().tracker.measurements - measuredAtOpen;
   gArmed.store(false);
   const RunOutcome outcome = pipeline.wait();
   const PipelineSnapshot s = pipeline.snapshot();
@@ -394,6 +396,17 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
       GetParam().name, static_cast<unsigned long long>(opened),
       static_cast<unsigned long long>(warmUp), static_cast<unsigned long long>(warmUpBytes),
       static_cast<unsigned long long>(closed - opened), static_cast<unsigned long long>(inWindow));
+  if (GetParam().tracker) {
+    // The tracker measured inside the window (every everyNFrames-th set), so
+    // its measurements are counted, not skipped.
+    std::printf("%s: tracker measurements in the window: %llu\n", GetParam().name,
+                static_cast<unsigned long long>(measuredInWindow));
+    EXPECT_GE(measuredInWindow,
+              (closed - opened) / static_cast<std::uint64_t>(options.tracker.everyNFrames) / 2);
+    EXPECT_GT(s.tracker.valid, 0u) << "the tracker never found enough ground tiles";
+  } else {
+    EXPECT_EQ(measuredInWindow, 0u);
+  }
   EXPECT_EQ(inWindow, 0u) << "allocations on the frame path during " << (closed - opened)
                           << " frame sets after warm-up (first stacks on stderr)";
   if (inWindow != 0) printTraces(inWindow);
@@ -404,23 +417,25 @@ std::string nameOf(const ::testing::TestParamInfo<Param>& p) {
 }
 
 // The frame path as the daemon runs it: replay (PGM), pairing, the fast
-// remap, writing PGM or uncompressed TIFF, with raw frames, and with the
-// per-set SSIM (the default).
+// remap, writing PGM or uncompressed TIFF, with raw frames, with the per-set
+// SSIM (the default), and with disparity tracking (`disparity: auto`:
+// PipelineOptions::trackDisparity, the tracker measuring every
+// tracker.every_n_frames-th set on the quality thread).
 INSTANTIATE_TEST_SUITE_P(
     Writers, FramePathAllocation,
     ::testing::Values(Param{ImageFormat::kPgm, TiffCodec::kNone, false, false, "pgm"},
                       Param{ImageFormat::kTiff, TiffCodec::kNone, false, false, "tiff"},
                       Param{ImageFormat::kPgm, TiffCodec::kNone, false, false, "pgm_raw", true},
-                      Param{ImageFormat::kPgm, TiffCodec::kNone, true, false, "pgm_quality"}),
+                      Param{ImageFormat::kPgm, TiffCodec::kNone, true, false, "pgm_quality"},
+                      Param{ImageFormat::kPgm, TiffCodec::kNone, false, true, "pgm_tracker"}),
     nameOf);
 
-// Known to allocate per set (the tracker inside OpenCV's pyrDown and DFTs;
-// libtiff/libzstd); run with --gtest_also_run_disabled_tests for the counts.
-INSTANTIATE_TEST_SUITE_P(
-    DISABLED_KnownToAllocate, FramePathAllocation,
-    ::testing::Values(Param{ImageFormat::kPgm, TiffCodec::kNone, false, true, "pgm_tracker"},
-                      Param{ImageFormat::kTiff, TiffCodec::kZstd, false, false, "tiff_zstd"}),
-    nameOf);
+// Known to allocate per set (libtiff/libzstd); run with
+// --gtest_also_run_disabled_tests for the counts.
+INSTANTIATE_TEST_SUITE_P(DISABLED_KnownToAllocate, FramePathAllocation,
+                         ::testing::Values(Param{ImageFormat::kTiff, TiffCodec::kZstd, false, false,
+                                                 "tiff_zstd"}),
+                         nameOf);
 
 }  // namespace
 }  // namespace alignd

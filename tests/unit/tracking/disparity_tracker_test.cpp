@@ -1,9 +1,13 @@
 #include "daemon/align/disparity_tracker.h"
 
 #include <algorithm>
+#include <cfloat>
 #include <cmath>
 #include <cstdint>
 #include <random>
+#include <span>
+#include <thread>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -530,6 +534,317 @@ TEST_F(SimulatedPair, FollowsTheGroundUnderATree) {
   ASSERT_TRUE(m.valid);
   EXPECT_NEAR(m.disparityPx, truth, 0.05) << "raised fraction " << raised;
   EXPECT_LT(m.groundTiles, m.confidentTiles);  // tiles on the tree were left out
+}
+
+// --- the allocation-free building blocks of measure() -----------------------
+
+cv::Mat randomImage(cv::Size size, int type, std::uint64_t seed) {
+  cv::Mat img(size, type);
+  cv::RNG rng(seed);
+  const double top = type == CV_8UC1 ? 256.0 : (type == CV_16UC1 ? 65536.0 : 255.0);
+  rng.fill(img, cv::RNG::UNIFORM, 0.0, top);
+  return img;
+}
+
+double maxAbsDiff(const cv::Mat& a, const cv::Mat& b) {
+  EXPECT_EQ(a.size(), b.size());
+  EXPECT_EQ(a.type(), b.type());
+  return cv::norm(a, b, cv::NORM_INF);
+}
+
+const cv::Size kOddAndEvenSizes[] = {{1, 1},   {2, 3},   {5, 4},    {6, 7},    {37, 23},
+                                     {64, 48}, {65, 49}, {128, 33}, {333, 211}};
+
+// 8- and 16-bit input: bit for bit cv::pyrDown of the float copy, at either
+// destination size cv::pyrDown allows for odd sizes; and the rounding of
+// cv::pyrDown's own 8/16-bit output is that of the exact sum: (sum + 128) >> 8.
+TEST(PyrDownToFloat, IsBitExactWithOpenCvOnIntegerImages) {
+  std::vector<float> rows(5 * 400);
+  std::uint64_t seed = 1;
+  for (int type : {CV_8UC1, CV_16UC1}) {
+    for (const cv::Size size : kOddAndEvenSizes) {
+      const cv::Mat src = randomImage(size, type, seed++);
+      cv::Mat srcF;
+      src.convertTo(srcF, CV_32F);
+      for (const cv::Size dsize :
+           {cv::Size((size.width + 1) / 2, (size.height + 1) / 2),
+            cv::Size(std::max(1, size.width / 2), std::max(1, size.height / 2))}) {
+        SCOPED_TRACE(::testing::Message() << "type " << type << " " << size << " -> " << dsize);
+        cv::Mat expected;
+        cv::pyrDown(srcF, expected, dsize);
+        cv::Mat got(dsize, CV_32F, cv::Scalar(-1));
+        ASSERT_TRUE(pyrDownToFloat(src, got, rows));
+        EXPECT_EQ(maxAbsDiff(got, expected), 0.0);
+        cv::Mat rounded;
+        cv::pyrDown(src, rounded, dsize);
+        cv::Mat sums;
+        got.convertTo(sums, CV_64F, 256.0);
+        cv::Mat ours(dsize, type);
+        for (int y = 0; y < dsize.height; ++y) {
+          for (int x = 0; x < dsize.width; ++x) {
+            const auto sum = static_cast<std::int64_t>(sums.at<double>(y, x));
+            ASSERT_EQ(static_cast<double>(sum), sums.at<double>(y, x));  // an exact integer
+            const std::int64_t v = (sum + 128) >> 8;
+            if (type == CV_8UC1) {
+              ours.at<std::uint8_t>(y, x) = static_cast<std::uint8_t>(v);
+            } else {
+              ours.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(v);
+            }
+          }
+        }
+        EXPECT_EQ(maxAbsDiff(ours, rounded), 0.0);
+      }
+    }
+  }
+}
+
+// Float input (the second level of downscale 4) and views into a larger
+// image (rows with a stride, no neighbours used): cv::pyrDown to rounding.
+TEST(PyrDownToFloat, MatchesOpenCvOnFloatImagesAndViews) {
+  std::vector<float> rows(5 * 400);
+  std::uint64_t seed = 100;
+  for (const cv::Size size : kOddAndEvenSizes) {
+    SCOPED_TRACE(::testing::Message() << size);
+    const cv::Mat big = randomImage(size + cv::Size(9, 7), CV_32FC1, seed++);
+    const cv::Mat src = big(cv::Rect(cv::Point(4, 3), size));
+    const cv::Size dsize((size.width + 1) / 2, (size.height + 1) / 2);
+    cv::Mat expected;
+    cv::pyrDown(src.clone(), expected, dsize);
+    cv::Mat got(dsize, CV_32F);
+    ASSERT_TRUE(pyrDownToFloat(src, got, rows));
+    EXPECT_LE(maxAbsDiff(got, expected), 255.0 * 4 * FLT_EPSILON);
+
+    const cv::Mat src8 = randomImage(size + cv::Size(9, 7), CV_8UC1, seed++);
+    const cv::Mat view8 = src8(cv::Rect(cv::Point(4, 3), size));
+    cv::Mat view8F;
+    view8.convertTo(view8F, CV_32F);
+    cv::pyrDown(view8F, expected, dsize);
+    ASSERT_TRUE(pyrDownToFloat(view8, got, rows));
+    EXPECT_EQ(maxAbsDiff(got, expected), 0.0);
+  }
+}
+
+TEST(PyrDownToFloat, RefusesWhatDoesNotFit) {
+  std::vector<float> rows(5 * 10);
+  const cv::Mat src = randomImage({20, 20}, CV_8UC1, 3);
+  cv::Mat dst(10, 10, CV_32F);
+  cv::Mat wrongSize(7, 10, CV_32F);
+  cv::Mat wrongType(10, 10, CV_8UC1);
+  EXPECT_TRUE(pyrDownToFloat(src, dst, rows));
+  EXPECT_FALSE(pyrDownToFloat(src, wrongSize, rows));
+  EXPECT_FALSE(pyrDownToFloat(src, wrongType, rows));
+  EXPECT_FALSE(pyrDownToFloat(src, dst, std::span<float>(rows).first(49)));
+  EXPECT_FALSE(pyrDownToFloat(randomImage({20, 20}, CV_16SC1, 4), dst, rows));
+}
+
+// Lanczos-4 taps at fraction f, normalised (the tracker's resampling kernel).
+std::vector<float> lanczosTaps(double f) {
+  std::vector<double> w(8);
+  double sum = 0.0;
+  for (int i = 0; i < 8; ++i) {
+    const double x = (i - 3) - f;
+    const double px = CV_PI * x;
+    w[i] = std::abs(x) < 1e-9 ? 1.0 : 4.0 * std::sin(px) * std::sin(px / 4.0) / (px * px);
+    sum += w[i];
+  }
+  std::vector<float> taps(8);
+  for (int i = 0; i < 8; ++i) taps[i] = static_cast<float>(w[i] / sum);
+  return taps;
+}
+
+// Against cv::sepFilter2D (CV_32F, anchor (3, 3), BORDER_REPLICATE) with the
+// same kernels: the whole image, windows inside it, and windows reaching past
+// its edges (compared with the filter of the replicate-padded image).
+TEST(SeparableFilter, MatchesOpenCvSepFilter2D) {
+  const cv::Point anchor(3, 3);
+  std::vector<float> rows(200 * 200);
+  std::uint64_t seed = 7;
+  for (const cv::Size size : {cv::Size(50, 37), cv::Size(96, 96), cv::Size(9, 12)}) {
+    const cv::Mat src = randomImage(size, CV_32FC1, seed++);
+    for (const auto& [fx, fy] : {std::pair{0.0, 0.0}, {0.3, 0.71}, {0.5, 0.05}, {0.93, 0.5}}) {
+      SCOPED_TRACE(::testing::Message() << size << " f " << fx << ", " << fy);
+      const std::vector<float> kx = lanczosTaps(fx);
+      const std::vector<float> ky = lanczosTaps(fy);
+      cv::Mat expected;
+      cv::sepFilter2D(src, expected, CV_32F, cv::Mat(kx).reshape(1, 1), cv::Mat(ky).reshape(1, 1),
+                      anchor, 0.0, cv::BORDER_REPLICATE);
+      cv::Mat got(size, CV_32F);
+      ASSERT_TRUE(separableFilter(src, kx, ky, anchor, {0, 0}, got, rows));
+      EXPECT_LE(maxAbsDiff(got, expected), 1e-4);
+
+      // Windows whose taps cross the edge, and (the tracker's case) whose
+      // taps all lie inside src.
+      for (const cv::Rect inside :
+           {cv::Rect(2, 3, size.width - 5, size.height - 4),
+            cv::Rect(4, 3, std::max(1, size.width - 11), std::max(1, size.height - 10))}) {
+        cv::Mat window(inside.size(), CV_32F);
+        ASSERT_TRUE(separableFilter(src, kx, ky, anchor, inside.tl(), window, rows));
+        EXPECT_LE(maxAbsDiff(window, expected(inside)), 1e-4) << inside;
+      }
+
+      constexpr int kPad = 12;
+      cv::Mat padded;
+      cv::copyMakeBorder(src, padded, kPad, kPad, kPad, kPad, cv::BORDER_REPLICATE);
+      cv::Mat paddedExpected;
+      cv::sepFilter2D(padded, paddedExpected, CV_32F, cv::Mat(kx).reshape(1, 1),
+                      cv::Mat(ky).reshape(1, 1), anchor, 0.0, cv::BORDER_REPLICATE);
+      const cv::Rect beyond(-6, -5, size.width + 9, size.height + 8);
+      cv::Mat outer(beyond.size(), CV_32F);
+      ASSERT_TRUE(separableFilter(src, kx, ky, anchor, beyond.tl(), outer, rows));
+      EXPECT_LE(maxAbsDiff(outer, paddedExpected(beyond + cv::Point(kPad, kPad))), 1e-4);
+    }
+  }
+  cv::Mat dst(10, 10, CV_32F);
+  const std::vector<float> k = lanczosTaps(0.2);
+  EXPECT_FALSE(separableFilter(randomImage({20, 20}, CV_8UC1, 1), k, k, anchor, {0, 0}, dst, rows));
+  EXPECT_FALSE(separableFilter(randomImage({20, 20}, CV_32FC1, 1), k, k, anchor, {0, 0}, dst,
+                               std::span<float>(rows).first(169)));
+}
+
+// The phase correlation as it was with OpenCV's DFTs (cv::dft of the
+// windowed tiles, cv::mulSpectrums, whitening, inverse cv::dft with
+// DFT_SCALE), peak, spread and 3x3 centroid as the tracker takes them.
+cv::Point2d openCvPhaseCorrelate(const cv::Mat& a, const cv::Mat& b, double* energy,
+                                 double* peakRatio) {
+  const int n = a.cols;
+  cv::Mat hann, ta, tb, sa, sb, cross, corr;
+  cv::createHanningWindow(hann, cv::Size(n, n), CV_32F);
+  cv::subtract(a, cv::mean(a), ta);
+  cv::multiply(ta, hann, ta);
+  cv::subtract(b, cv::mean(b), tb);
+  cv::multiply(tb, hann, tb);
+  cv::dft(ta, sa, cv::DFT_COMPLEX_OUTPUT);
+  cv::dft(tb, sb, cv::DFT_COMPLEX_OUTPUT);
+  cv::mulSpectrums(sb, sa, cross, 0, true);
+  for (int y = 0; y < n; ++y) {
+    auto* p = cross.ptr<cv::Vec2f>(y);
+    for (int x = 0; x < n; ++x) {
+      const float m = std::sqrt(p[x][0] * p[x][0] + p[x][1] * p[x][1]);
+      p[x] = m > 1e-12f ? p[x] / m : cv::Vec2f(0.0f, 0.0f);
+    }
+  }
+  cv::dft(cross, corr, cv::DFT_INVERSE | cv::DFT_SCALE | cv::DFT_REAL_OUTPUT);
+  cv::Point peak;
+  double peakValue = 0.0;
+  cv::minMaxLoc(corr, nullptr, &peakValue, nullptr, &peak);
+  double side = 0.0, side2 = 0.0;
+  int sideCount = 0;
+  for (int y = 0; y < n; ++y) {
+    const int dy = std::min((y - peak.y + n) % n, (peak.y - y + n) % n);
+    for (int x = 0; x < n; ++x) {
+      const int dx = std::min((x - peak.x + n) % n, (peak.x - x + n) % n);
+      if (dx <= 2 && dy <= 2) continue;
+      const double v = corr.at<float>(y, x);
+      side += v;
+      side2 += v * v;
+      ++sideCount;
+    }
+  }
+  const double sideMean = side / sideCount;
+  *peakRatio =
+      (peakValue - sideMean) / std::sqrt(std::max(side2 / sideCount - sideMean * sideMean, 1e-18));
+  double sum = 0.0, sx = 0.0, sy = 0.0;
+  for (int dy = -1; dy <= 1; ++dy) {
+    for (int dx = -1; dx <= 1; ++dx) {
+      const double v = std::max(0.0f, corr.at<float>((peak.y + dy + n) % n, (peak.x + dx + n) % n));
+      sum += v;
+      sx += v * dx;
+      sy += v * dy;
+    }
+  }
+  *energy = sum;
+  double px = peak.x > n / 2 ? peak.x - n : peak.x;
+  double py = peak.y > n / 2 ? peak.y - n : peak.y;
+  if (sum > 0.0) {
+    px += sx / sum;
+    py += sy / sum;
+  }
+  return {px, py};
+}
+
+// Tiles of a texture moved by known sub-pixel amounts, along x and (the
+// images transposed) along y, at every tile size: the FFTW phase correlation
+// finds the shift OpenCV's DFTs found, within 1e-3 px, with the same energy
+// and peak ratio.
+TEST(DisparityTracker, PhaseCorrelationMatchesOpenCvDfts) {
+  const Texture tex(23);
+  const cv::Size size(300, 300);
+  cv::Mat ref;
+  tex.render(
+         size, [](int, int) { return 0.0; }, 1.0, 1)
+      .convertTo(ref, CV_32F);
+  for (int tileSize : {16, 32, 64, 128, 256}) {
+    TrackerOptions o;
+    o.tileSize = tileSize;
+    o.downscale = 1;
+    DisparityTracker tracker = makeTracker(o);
+    for (double s : {-3.3, -0.6, 0.0, 0.27, 0.5, 1.81}) {
+      cv::Mat other;
+      tex.render(
+             size, [s](int, int) { return s; }, 1.0, 2)
+          .convertTo(other, CV_32F);
+      for (bool transposed : {false, true}) {
+        SCOPED_TRACE(::testing::Message()
+                     << "tile " << tileSize << " shift " << s << (transposed ? " along y" : ""));
+        const cv::Mat r = transposed ? cv::Mat(ref.t()) : ref;
+        const cv::Mat b = transposed ? cv::Mat(other.t()) : other;
+        const cv::Rect tile(20, 22, tileSize, tileSize);
+        double energy = 0.0, ratio = 0.0, refEnergy = 0.0, refRatio = 0.0;
+        const cv::Point2d got = tracker.phaseCorrelate(r(tile), b(tile), &energy, &ratio);
+        const cv::Point2d expected = openCvPhaseCorrelate(r(tile), b(tile), &refEnergy, &refRatio);
+        EXPECT_NEAR(got.x, expected.x, 1e-3);
+        EXPECT_NEAR(got.y, expected.y, 1e-3);
+        EXPECT_NEAR(energy, refEnergy, 1e-4);
+        EXPECT_NEAR(ratio, refRatio, 1e-3 * refRatio);
+        // And it is the shift that was made, up to one pass's sub-pixel bias
+        // (up to 0.4 px on 16 px tiles: measure() refines it away).
+        EXPECT_NEAR(transposed ? got.y : got.x, s, 0.5);
+        EXPECT_NEAR(transposed ? got.x : got.y, 0.0, 0.2);
+      }
+    }
+  }
+}
+
+// Trackers own FFTW plans: moved around (a vector growing) they measure as
+// a fresh one does, and several threads may create, use and destroy them at
+// once (the planner is serialised inside).
+TEST(DisparityTracker, MovesAndIsCreatedOnSeveralThreadsAtOnce) {
+  const Texture tex(31);
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 3);
+  const cv::Mat other = tex.render(
+      kSize, [](int, int) { return 0.8; }, 1.0, 4);
+  DisparityTracker fresh = makeTracker();
+  const DisparityMeasurement expected = fresh.measure(ref, other, kOverlap, 10.0);
+  ASSERT_TRUE(expected.valid);
+
+  std::vector<DisparityTracker> trackers;
+  for (int i = 0; i < 5; ++i) trackers.push_back(makeTracker());
+  DisparityTracker assigned = makeTracker();
+  assigned = std::move(trackers[2]);
+  trackers[2] = makeTracker();
+  for (DisparityTracker* t : {&trackers[0], &trackers[2], &trackers[4], &assigned}) {
+    const DisparityMeasurement m = t->measure(ref, other, kOverlap, 10.0);
+    EXPECT_EQ(m.residualPx, expected.residualPx);
+    EXPECT_EQ(m.groundTiles, expected.groundTiles);
+  }
+
+  std::vector<std::thread> threads;
+  std::vector<double> residuals(4, 0.0);
+  for (std::size_t k = 0; k < residuals.size(); ++k) {
+    threads.emplace_back([&, k] {
+      for (int round = 0; round < 3; ++round) {
+        TrackerOptions o;
+        o.tileSize = round == 1 ? 32 : 64;  // plans of two sizes interleaved
+        Result<DisparityTracker> t = DisparityTracker::create(o, kSize, CV_8UC1, {1.0, 0.0}, 0.0);
+        if (!t) return;
+        const DisparityMeasurement m = t->measure(ref, other, kOverlap, 10.0);
+        if (round != 1) residuals[k] = m.valid ? m.residualPx : 1e9;
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  for (double r : residuals) EXPECT_EQ(r, expected.residualPx);
 }
 
 }  // namespace
