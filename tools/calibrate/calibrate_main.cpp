@@ -1,25 +1,44 @@
 // alignd-calibrate: stereo calibration of a two-camera rig from pairs of
-// chessboard images, written as the calibration YAML that alignd loads.
+// chessboard or ChArUco images, written as the calibration YAML that alignd
+// loads.
 //
 //   alignd-calibrate --board 9x6 --square-size 0.02 --camera DIR0 --camera DIR1 --out cal.yml
+//   alignd-calibrate --board 10x7 --square-size 0.02 --charuco DICT_4X4_50 --marker-size 0.015
+//                    --camera DIR0 --camera DIR1 --out cal.yml
+//
+// For a chessboard, --board counts inner corners (per row x per column) and
+// a view is used when the whole board is found in both cameras. With
+// --charuco DICT (an OpenCV dictionary name such as DICT_4X4_50 or
+// DICT_APRILTAG_36h11) the board is a ChArUco board as cv::aruco::CharucoBoard
+// describes it: --board counts squares (per row x per column), --marker-size
+// is the marker side in the unit of --square-size. Markers are detected
+// (cv::aruco::detectMarkers), the corners between them interpolated
+// (cv::aruco::interpolateCornersCharuco), and a view is used with the corners
+// seen in both cameras (matched by id), so a partly visible or partly hidden
+// board still counts when at least kMinCommonCorners (6) of them, not all on one
+// line, are common to both.
 //
 // The images of the two directories are paired in name order. Per view it
-// reports whether the board was found in each camera (a view where it was
-// not is named and skipped), then the RMS reprojection error of each camera
-// and of the stereo fit, and the mean vertical disparity of the corners
-// after rectification (the epipolar error alignd's maps would keep). A
-// rectified preview of the first used pair with horizontal guide lines is
-// written next to the output. Exit 0 on success, 1 on any error (nothing is
-// written then), 2 on bad arguments.
+// reports what was found in each camera (a view that is not usable is named
+// and skipped), then the RMS reprojection error of each camera and of the
+// stereo fit, and the mean vertical disparity of the corners after
+// rectification (the epipolar error alignd's maps would keep). A rectified
+// preview of the first used pair with horizontal guide lines is written next
+// to the output. Exit 0 on success, 1 on any error including a bad --board
+// or --charuco value (nothing is written then); CLI11's own codes for a
+// malformed command line.
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <CLI/CLI.hpp>
+#include <opencv2/aruco.hpp>
+#include <opencv2/aruco/charuco.hpp>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -29,6 +48,9 @@
 namespace fs = std::filesystem;
 
 namespace {
+
+// Fewest ChArUco corners a view must share between the cameras to be used.
+constexpr int kMinCommonCorners = 6;
 
 int fail(const std::string& message) {
   std::fprintf(stderr, "alignd-calibrate: %s\n", message.c_str());
@@ -90,6 +112,121 @@ bool findCorners(const cv::Mat& grey, cv::Size board, std::vector<cv::Point2f>* 
   return true;
 }
 
+// OpenCV's predefined ArUco dictionaries by the names of their enum.
+const std::vector<std::pair<std::string, cv::aruco::PREDEFINED_DICTIONARY_NAME>>& dictionaries() {
+  using namespace cv::aruco;
+  static const std::vector<std::pair<std::string, PREDEFINED_DICTIONARY_NAME>> names = {
+      {"DICT_4X4_50", DICT_4X4_50},
+      {"DICT_4X4_100", DICT_4X4_100},
+      {"DICT_4X4_250", DICT_4X4_250},
+      {"DICT_4X4_1000", DICT_4X4_1000},
+      {"DICT_5X5_50", DICT_5X5_50},
+      {"DICT_5X5_100", DICT_5X5_100},
+      {"DICT_5X5_250", DICT_5X5_250},
+      {"DICT_5X5_1000", DICT_5X5_1000},
+      {"DICT_6X6_50", DICT_6X6_50},
+      {"DICT_6X6_100", DICT_6X6_100},
+      {"DICT_6X6_250", DICT_6X6_250},
+      {"DICT_6X6_1000", DICT_6X6_1000},
+      {"DICT_7X7_50", DICT_7X7_50},
+      {"DICT_7X7_100", DICT_7X7_100},
+      {"DICT_7X7_250", DICT_7X7_250},
+      {"DICT_7X7_1000", DICT_7X7_1000},
+      {"DICT_ARUCO_ORIGINAL", DICT_ARUCO_ORIGINAL},
+      {"DICT_APRILTAG_16h5", DICT_APRILTAG_16h5},
+      {"DICT_APRILTAG_25h9", DICT_APRILTAG_25h9},
+      {"DICT_APRILTAG_36h10", DICT_APRILTAG_36h10},
+      {"DICT_APRILTAG_36h11", DICT_APRILTAG_36h11}};
+  return names;
+}
+
+// The calibration target: a chessboard, or a ChArUco board when `charuco` is
+// set. Object points are indexed by corner id (a chessboard's corners in
+// findChessboardCorners' order).
+struct Target {
+  cv::Size size;  // chessboard: inner corners; ChArUco: squares
+  std::vector<cv::Point3f> objectPoints;
+  cv::Ptr<cv::aruco::CharucoBoard> charuco;
+  cv::Ptr<cv::aruco::DetectorParameters> markerParams;
+};
+
+// What one image shows of the target: corner positions with their ids.
+struct Detection {
+  bool found = false;  // chessboard: the whole board; ChArUco: any corner
+  std::vector<cv::Point2f> corners;
+  std::vector<int> ids;
+};
+
+Detection detect(const Target& target, const cv::Mat& grey) {
+  Detection d;
+  if (target.charuco.empty()) {
+    d.found = findCorners(grey, target.size, &d.corners);
+    if (d.found) {
+      for (int i = 0; i < static_cast<int>(d.corners.size()); ++i) d.ids.push_back(i);
+    }
+    return d;
+  }
+  std::vector<std::vector<cv::Point2f>> markers;
+  std::vector<int> markerIds;
+  cv::aruco::detectMarkers(grey, target.charuco->dictionary, markers, markerIds,
+                           target.markerParams);
+  // A board holds each marker once: an id seen twice is a false detection
+  // (of one copy or both), and a corner built on it could be tens of pixels
+  // off. Drop every copy.
+  {
+    std::vector<std::vector<cv::Point2f>> unique;
+    std::vector<int> uniqueIds;
+    for (std::size_t i = 0; i < markerIds.size(); ++i) {
+      if (std::count(markerIds.begin(), markerIds.end(), markerIds[i]) > 1) continue;
+      unique.push_back(markers[i]);
+      uniqueIds.push_back(markerIds[i]);
+    }
+    markers = std::move(unique);
+    markerIds = std::move(uniqueIds);
+  }
+  if (!markerIds.empty()) {
+    cv::aruco::interpolateCornersCharuco(markers, markerIds, grey, target.charuco, d.corners,
+                                         d.ids);
+  }
+  // OpenCV 4.6 refines the interpolated corners only to 0.1 px (its default
+  // cornerRefinementMinAccuracy, not settable there) and leaves them half a
+  // pixel off; refine them again as tightly as the chessboard corners, in a
+  // window that stays clear of the markers: a little over half the distance
+  // to the nearest marker corner (which lies on the window's diagonal).
+  for (cv::Point2f& corner : d.corners) {
+    double nearest = 1e30;
+    for (const std::vector<cv::Point2f>& marker : markers) {
+      for (const cv::Point2f& p : marker) nearest = std::min(nearest, cv::norm(p - corner));
+    }
+    const int half = std::clamp(static_cast<int>(0.6 * nearest), 2, 11);
+    std::vector<cv::Point2f> one = {corner};
+    cv::cornerSubPix(grey, one, cv::Size(half, half), cv::Size(-1, -1),
+                     cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 100, 1e-4));
+    corner = one.front();
+  }
+  d.found = !d.ids.empty();
+  return d;
+}
+
+// The corners of a view seen in both cameras, matched by id, with their
+// object points.
+void commonCorners(const Target& target, const Detection& a, const Detection& b,
+                   std::vector<cv::Point3f>* object, std::vector<cv::Point2f>* pa,
+                   std::vector<cv::Point2f>* pb, std::vector<int>* ids) {
+  std::vector<int> indexInB(target.objectPoints.size(), -1);
+  for (std::size_t i = 0; i < b.ids.size(); ++i) {
+    indexInB[static_cast<std::size_t>(b.ids[i])] = static_cast<int>(i);
+  }
+  for (std::size_t i = 0; i < a.ids.size(); ++i) {
+    const int j = indexInB[static_cast<std::size_t>(a.ids[i])];
+    if (j < 0) continue;
+    object->push_back(target.objectPoints[static_cast<std::size_t>(a.ids[i])]);
+    pa->push_back(a.corners[i]);
+    pb->push_back(b.corners[static_cast<std::size_t>(j)]);
+    ids->push_back(a.ids[i]);
+  }
+}
+
 // Two rectified images side by side with horizontal guide lines every 32 rows:
 // a feature must lie on the same line in both halves.
 cv::Mat preview(const cv::Mat& left, const cv::Mat& right) {
@@ -107,34 +244,94 @@ cv::Mat preview(const cv::Mat& left, const cv::Mat& right) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"Stereo calibration of a two-camera rig from chessboard image pairs"};
+  CLI::App app{"Stereo calibration of a two-camera rig from chessboard or ChArUco image pairs"};
   std::string boardText;
   double square = 0.0;
+  std::string dictionaryName;
+  double markerSize = 0.0;
   std::vector<std::string> cameras;
   std::string outPath;
   std::string previewPath;
   int minViews = 8;
   bool fixK3 = true;
-  app.add_option("--board", boardText, "inner corners per row x per column, e.g. 9x6")->required();
+  app.add_option("--board", boardText,
+                 "chessboard: INNER CORNERS per row x per column, e.g. 9x6; with --charuco: "
+                 "SQUARES per row x per column as cv::aruco::CharucoBoard counts them, e.g. 10x7")
+      ->required();
   app.add_option("--square-size", square, "square side in the unit T is wanted in (e.g. metres)")
       ->required()
       ->check(CLI::PositiveNumber);
+  auto* charucoOption = app.add_option(
+      "--charuco", dictionaryName,
+      "the board is a ChArUco board with markers of this OpenCV dictionary, e.g. DICT_4X4_50");
+  app.add_option("--marker-size", markerSize,
+                 "ChArUco marker side, in the unit of --square-size (required with --charuco)")
+      ->check(CLI::PositiveNumber)
+      ->needs(charucoOption);
   app.add_option("--camera", cameras, "image directory of a camera (reference first), twice")
       ->required()
       ->expected(2);
   app.add_option("--out", outPath, "calibration YAML to write")->required();
   app.add_option("--preview", previewPath, "rectified preview image (default: <out>_preview.png)");
-  app.add_option("--min-views", minViews, "fewest usable pairs (board found in both)")
+  app.add_option("--min-views", minViews,
+                 "fewest usable pairs (chessboard found in both cameras, or ChArUco corners common "
+                 "to both)")
       ->check(CLI::Range(3, 100000));
   app.add_flag("!--free-k3", fixK3, "also estimate the radial k3 term (wide-angle lenses)");
   CLI11_PARSE(app, argc, argv);
 
+  const bool charuco = !dictionaryName.empty();
   int cols = 0, rows = 0;
   char tail = 0;
   if (std::sscanf(boardText.c_str(), "%dx%d%c", &cols, &rows, &tail) != 2 || cols < 2 || rows < 2) {
-    return fail("--board: expected COLSxROWS inner corners (both >= 2), got '" + boardText + "'");
+    return fail("--board: expected COLSxROWS " +
+                std::string(charuco ? "squares" : "inner corners") + " (both >= 2), got '" +
+                boardText + "'");
   }
-  const cv::Size board(cols, rows);
+  Target target;
+  target.size = cv::Size(cols, rows);
+  if (!charuco) {
+    for (int r = 0; r < rows; ++r) {
+      for (int c = 0; c < cols; ++c) {
+        target.objectPoints.emplace_back(static_cast<float>(c * square),
+                                         static_cast<float>(r * square), 0.f);
+      }
+    }
+  } else {
+    const auto& known = dictionaries();
+    const auto it = std::find_if(known.begin(), known.end(),
+                                 [&](const auto& d) { return d.first == dictionaryName; });
+    if (it == known.end()) {
+      std::string names;
+      for (const auto& d : known) names += (names.empty() ? "" : ", ") + d.first;
+      return fail("--charuco: unknown dictionary '" + dictionaryName + "'; OpenCV's are " + names);
+    }
+    if (app.count("--marker-size") == 0) return fail("--marker-size is required with --charuco");
+    if (!(markerSize < square)) {
+      return fail("--marker-size " + std::to_string(markerSize) +
+                  ": a marker must be smaller than its square (--square-size " +
+                  std::to_string(square) + ")");
+    }
+    if ((cols - 1) * (rows - 1) < kMinCommonCorners) {
+      return fail("--board " + boardText + ": a ChArUco board of " + boardText + " squares has " +
+                  std::to_string((cols - 1) * (rows - 1)) + " inner corners; at least " +
+                  std::to_string(kMinCommonCorners) + " are needed");
+    }
+    const cv::Ptr<cv::aruco::Dictionary> dictionary =
+        cv::aruco::getPredefinedDictionary(it->second);
+    const int markersNeeded = cols * rows / 2;
+    if (dictionary->bytesList.rows < markersNeeded) {
+      return fail("--charuco " + dictionaryName + ": holds " +
+                  std::to_string(dictionary->bytesList.rows) + " markers, a board of " + boardText +
+                  " squares needs " + std::to_string(markersNeeded));
+    }
+    target.charuco = cv::aruco::CharucoBoard::create(cols, rows, static_cast<float>(square),
+                                                     static_cast<float>(markerSize), dictionary);
+    target.objectPoints = target.charuco->chessboardCorners;
+    target.markerParams = cv::aruco::DetectorParameters::create();
+  }
+  const std::string boardName =
+      charuco ? boardText + " (ChArUco, " + dictionaryName + ")" : boardText;
   if (previewPath.empty()) {
     const fs::path out(outPath);
     previewPath = (out.parent_path() / (out.stem().string() + "_preview.png")).string();
@@ -153,19 +350,12 @@ int main(int argc, char** argv) {
                 "; pairs are made in name order, so the counts must match");
   }
 
-  std::vector<cv::Point3f> boardPoints;
-  for (int r = 0; r < rows; ++r) {
-    for (int c = 0; c < cols; ++c) {
-      boardPoints.emplace_back(static_cast<float>(c * square), static_cast<float>(r * square), 0.f);
-    }
-  }
   cv::Size imageSize;
   std::vector<std::vector<cv::Point3f>> object;
   std::vector<std::vector<cv::Point2f>> points[2];
   std::vector<std::size_t> used;
   for (std::size_t v = 0; v < files[0].size(); ++v) {
-    bool found[2] = {false, false};
-    std::vector<cv::Point2f> corners[2];
+    Detection found[2];
     for (int c = 0; c < 2; ++c) {
       const fs::path& file = files[static_cast<std::size_t>(c)][v];
       const cv::Mat img = cv::imread(file.string(), cv::IMREAD_UNCHANGED);
@@ -176,23 +366,47 @@ int main(int argc, char** argv) {
                     std::to_string(img.rows) + ", the others " + std::to_string(imageSize.width) +
                     "x" + std::to_string(imageSize.height));
       }
-      found[c] = findCorners(toGrey8(img), board, &corners[c]);
+      found[c] = detect(target, toGrey8(img));
     }
-    const bool ok = found[0] && found[1];
-    std::printf("view %3zu  %s / %s: camera 0 %s, camera 1 %s%s\n", v,
-                files[0][v].filename().c_str(), files[1][v].filename().c_str(),
-                found[0] ? "found" : "NOT FOUND", found[1] ? "found" : "NOT FOUND",
-                ok ? "" : "  (skipped)");
+    std::vector<cv::Point3f> viewObject;
+    std::vector<cv::Point2f> viewPoints[2];
+    std::vector<int> viewIds;
+    commonCorners(target, found[0], found[1], &viewObject, &viewPoints[0], &viewPoints[1],
+                  &viewIds);
+    bool ok = false;
+    if (!charuco) {
+      ok = found[0].found && found[1].found;
+      std::printf("view %3zu  %s / %s: camera 0 %s, camera 1 %s%s\n", v,
+                  files[0][v].filename().c_str(), files[1][v].filename().c_str(),
+                  found[0].found ? "found" : "NOT FOUND", found[1].found ? "found" : "NOT FOUND",
+                  ok ? "" : "  (skipped)");
+    } else {
+      const int common = static_cast<int>(viewIds.size());
+      const bool enough = common >= kMinCommonCorners;
+      const bool collinear =
+          enough && cv::aruco::testCharucoCornersCollinear(target.charuco, viewIds);
+      ok = enough && !collinear;
+      std::string verdict;
+      if (!enough) verdict = "  (fewer than " + std::to_string(kMinCommonCorners) + ": skipped)";
+      if (collinear) verdict = "  (all on one line: skipped)";
+      std::printf("view %3zu  %s / %s: camera 0 %zu corners, camera 1 %zu corners, %d common%s\n",
+                  v, files[0][v].filename().c_str(), files[1][v].filename().c_str(),
+                  found[0].ids.size(), found[1].ids.size(), common, verdict.c_str());
+    }
     if (!ok) continue;
-    object.push_back(boardPoints);
-    points[0].push_back(corners[0]);
-    points[1].push_back(corners[1]);
+    object.push_back(std::move(viewObject));
+    points[0].push_back(std::move(viewPoints[0]));
+    points[1].push_back(std::move(viewPoints[1]));
     used.push_back(v);
   }
   if (static_cast<int>(used.size()) < minViews) {
-    return fail("board " + boardText + " found in both cameras in " + std::to_string(used.size()) +
-                " of " + std::to_string(files[0].size()) + " pairs; at least " +
-                std::to_string(minViews) + " are needed (--min-views)");
+    const std::string usable = charuco
+                                   ? " seen in both cameras with at least " +
+                                         std::to_string(kMinCommonCorners) + " common corners in "
+                                   : " found in both cameras in ";
+    return fail("board " + boardName + usable + std::to_string(used.size()) + " of " +
+                std::to_string(files[0].size()) + " pairs; at least " + std::to_string(minViews) +
+                " are needed (--min-views)");
   }
 
   const int distortionFlags = cv::CALIB_FIX_K3 * (fixK3 ? 1 : 0);

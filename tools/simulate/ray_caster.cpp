@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
 
 namespace alignd::sim {
 
@@ -230,6 +231,63 @@ struct ChessboardShader {
   }
 };
 
+// A textured plane in camera 0's frame in front of the same wall. Each ray
+// sees the texture averaged over a square of the sample spacing around its
+// hit point (a sensor integrates over its pixel), from the summed-area table
+// of the texture with its white margin: bilinear interpolation of that table
+// integrates the nearest-texel texture exactly, so the edges stay where the
+// texture puts them.
+struct TexturedBoardShader {
+  BoardPose board;
+  cv::Vec3d normal;
+  double texelM;
+  double marginM;    // around the texture, white
+  int pad;           // texels of margin in `integral`
+  cv::Mat integral;  // CV_64F, (rows + 2·pad + 1) x (cols + 2·pad + 1)
+  double widthM;     // of the texture
+  double heightM;
+
+  int hit(const cv::Vec3d& o, const cv::Vec3d& dir, double* t) const {
+    const double denom = normal.dot(dir);
+    if (std::abs(denom) > 1e-12) {
+      *t = normal.dot(board.t - o) / denom;
+      if (*t > 0.0) {
+        const cv::Vec3d b = board.R.t() * (o + *t * dir - board.t);
+        if (b[0] >= -marginM && b[0] <= widthM + marginM && b[1] >= -marginM &&
+            b[1] <= heightM + marginM) {
+          return 0;
+        }
+      }
+    }
+    *t = 8.0;  // the wall, 8 m away along the ray
+    return 1;
+  }
+  double coarse(int, const cv::Vec3d&, double, double) const { return 0.0; }
+  // The integral of the padded texture over [0, u) x [0, v) (texels).
+  double area(double u, double v) const {
+    u = std::clamp(u, 0.0, integral.cols - 1.0);
+    v = std::clamp(v, 0.0, integral.rows - 1.0);
+    const int iu = std::min(static_cast<int>(u), integral.cols - 2);
+    const int iv = std::min(static_cast<int>(v), integral.rows - 2);
+    const double a = u - iu;
+    const double b = v - iv;
+    const double* r0 = integral.ptr<double>(iv);
+    const double* r1 = integral.ptr<double>(iv + 1);
+    return (1 - a) * (1 - b) * r0[iu] + a * (1 - b) * r0[iu + 1] + (1 - a) * b * r1[iu] +
+           a * b * r1[iu + 1];
+  }
+  double fine(int surface, const cv::Vec3d& p, double spacing, double) const {
+    if (surface == 1) return wallAlbedo(p);
+    const cv::Vec3d b = board.R.t() * (p - board.t);
+    const double u = b[0] / texelM + pad;
+    const double v = b[1] / texelM + pad;
+    const double half = std::max(0.5 * spacing / texelM, 1e-3);
+    const double sum = area(u + half, v + half) - area(u - half, v + half) -
+                       area(u + half, v - half) + area(u - half, v - half);
+    return sum / (4.0 * half * half);
+  }
+};
+
 }  // namespace
 
 cv::Mat RayCaster::renderGround(int camera, const RigPose& pose, const GroundScene& scene,
@@ -285,6 +343,29 @@ cv::Mat RayCaster::renderChessboard(int camera, const BoardPose& board, const Ch
                                     const RenderSettings& settings, std::uint64_t frameKey) const {
   const ChessboardShader shader{board, spec,
                                 cv::Vec3d(board.R(0, 2), board.R(1, 2), board.R(2, 2))};
+  return cast(camera, cv::Matx33d::eye(), cv::Vec3d(0, 0, 0), shader, settings, frameKey);
+}
+
+cv::Mat RayCaster::renderTexturedBoard(int camera, const BoardPose& board,
+                                       const TexturedBoardSpec& spec,
+                                       const RenderSettings& settings,
+                                       std::uint64_t frameKey) const {
+  CV_Assert(spec.albedo.type() == CV_32FC1 && !spec.albedo.empty() && spec.texelM > 0.0);
+  // The margin in texels, and one more so that a footprint reaching past the
+  // board's edge still averages white.
+  const int pad = static_cast<int>(std::ceil(spec.marginM / spec.texelM)) + 1;
+  cv::Mat padded;
+  cv::copyMakeBorder(spec.albedo, padded, pad, pad, pad, pad, cv::BORDER_CONSTANT, cv::Scalar(0.9));
+  cv::Mat integral;
+  cv::integral(padded, integral, CV_64F);
+  const TexturedBoardShader shader{board,
+                                   cv::Vec3d(board.R(0, 2), board.R(1, 2), board.R(2, 2)),
+                                   spec.texelM,
+                                   spec.marginM,
+                                   pad,
+                                   integral,
+                                   spec.albedo.cols * spec.texelM,
+                                   spec.albedo.rows * spec.texelM};
   return cast(camera, cv::Matx33d::eye(), cv::Vec3d(0, 0, 0), shader, settings, frameKey);
 }
 

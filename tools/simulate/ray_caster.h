@@ -35,6 +35,20 @@ struct ChessboardSpec {
   double squareM = 0.02;
 };
 
+// A printed planar target given as an image: texel (u, v) of `albedo`
+// (CV_32F, values in [0, 1]) covers board coordinates [u·texelM, (u+1)·texelM)
+// x [v·texelM, (v+1)·texelM) on the plane z = 0, and a white margin of
+// `marginM` surrounds it. A ray sees the texture averaged over its sample's
+// footprint (a sensor integrates over its pixel), exactly, from a summed-area
+// table: edges on texel boundaries stay in place at any texel size, and one
+// ray per pixel already gives area-sampled edges (the chessboard above is
+// point-sampled).
+struct TexturedBoardSpec {
+  cv::Mat albedo;
+  double texelM = 0.0002;
+  double marginM = 0.0;
+};
+
 // The pose of the board in camera 0's frame: x_cam0 = R·x_board + t.
 struct BoardPose {
   cv::Matx33d R = cv::Matx33d::eye();
@@ -90,6 +104,10 @@ class RayCaster {
   // A chessboard in front of the rig (grey textured background behind it).
   cv::Mat renderChessboard(int camera, const BoardPose& board, const ChessboardSpec& spec,
                            const RenderSettings& settings, std::uint64_t frameKey) const;
+  // A textured board (e.g. a ChArUco target) in front of the rig, on the same
+  // wall.
+  cv::Mat renderTexturedBoard(int camera, const BoardPose& board, const TexturedBoardSpec& spec,
+                              const RenderSettings& settings, std::uint64_t frameKey) const;
 
   // Camera i's centre in camera 0's frame.
   const cv::Vec3d& centreInCam0(int camera) const { return cameras_[camera].centre; }

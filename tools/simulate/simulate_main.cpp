@@ -1,6 +1,7 @@
 // alignd-simulate: renders a synthetic flight of the reference rig over a
 // procedural ground with exact ground truth (calibration, per-frame ground
-// plane and disparity), plus optional chessboard views for calibration tools.
+// plane and disparity), plus optional chessboard and ChArUco views for
+// calibration tools.
 
 #include <chrono>
 #include <cmath>
@@ -13,6 +14,7 @@
 #include <vector>
 
 #include <CLI/CLI.hpp>
+#include <opencv2/aruco/charuco.hpp>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -58,21 +60,50 @@ Status writeTimestamps(const fs::path& path, const std::vector<FlightFrame>& fra
   return Status::ok();
 }
 
-// A board pose 3-6 m in front of the rig, tilted, with every square inside
-// both cameras' images (the 0.15 m baseline and the narrow 50 mm view rule
-// out anything much closer for a board of useful size).
-bool randomBoardPose(std::mt19937_64& rng, const RigCalibration& rig, const ChessboardSpec& spec,
+// The ChArUco target: 10 x 7 squares of 2 cm (the chessboard's footprint)
+// with 1.5 cm DICT_4X4_50 markers, drawn by cv::aruco::CharucoBoard::draw at
+// kTexelsPerSquare texels per square (square edges fall on texel edges, so
+// the corners are exact) with a white margin of one square. Board frame: the
+// origin at the top-left outer corner of the squares as drawn, x along the
+// drawing's columns, y along its rows; inner corner (i, j) lies at
+// (i·squareM, j·squareM, 0).
+struct CharucoSpec {
+  int squaresX = 10;
+  int squaresY = 7;
+  double squareM = 0.02;
+  double markerM = 0.015;
+  std::string dictionary = "DICT_4X4_50";
+  cv::aruco::PREDEFINED_DICTIONARY_NAME dictionaryId = cv::aruco::DICT_4X4_50;
+};
+constexpr int kTexelsPerSquare = 100;
+
+TexturedBoardSpec charucoTexture(const CharucoSpec& spec) {
+  const cv::Ptr<cv::aruco::CharucoBoard> board = cv::aruco::CharucoBoard::create(
+      spec.squaresX, spec.squaresY, static_cast<float>(spec.squareM),
+      static_cast<float>(spec.markerM), cv::aruco::getPredefinedDictionary(spec.dictionaryId));
+  cv::Mat drawn;
+  board->draw(cv::Size(spec.squaresX * kTexelsPerSquare, spec.squaresY * kTexelsPerSquare), drawn,
+              0, 1);
+  TexturedBoardSpec texture;
+  // Black 0.08, white 0.9: the chessboard's print.
+  drawn.convertTo(texture.albedo, CV_32F, (0.9 - 0.08) / 255.0, 0.08);
+  texture.texelM = spec.squareM / kTexelsPerSquare;
+  texture.marginM = spec.squareM;
+  return texture;
+}
+
+// A board pose 3-6 m in front of the rig, tilted, with the board's outline
+// (four corners, board frame) inside both cameras' images (the 0.15 m
+// baseline and the narrow 50 mm view rule out anything much closer for a
+// board of useful size); `boardCentre` is the board point the random
+// position is drawn for.
+bool randomBoardPose(std::mt19937_64& rng, const RigCalibration& rig,
+                     const std::vector<cv::Point3d>& outline, const cv::Vec3d& boardCentre,
                      BoardPose* pose) {
   std::uniform_real_distribution<double> dist(3.0, 6.0);
   std::uniform_real_distribution<double> tilt(-0.45, 0.45);
   std::uniform_real_distribution<double> spin(-0.3, 0.3);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
-  const double sq = spec.squareM;
-  const std::vector<cv::Point3d> outline = {{-sq, -sq, 0},
-                                            {spec.cols * sq, -sq, 0},
-                                            {-sq, spec.rows * sq, 0},
-                                            {spec.cols * sq, spec.rows * sq, 0}};
-  const cv::Vec3d boardCentre((spec.cols - 1) * sq * 0.5, (spec.rows - 1) * sq * 0.5, 0.0);
   for (int attempt = 0; attempt < 1000; ++attempt) {
     const double z = dist(rng);
     const double halfW = 0.5 * rig.imageSize.width * z / kReferenceFocalPx;
@@ -124,6 +155,7 @@ int main(int argc, char** argv) {
   std::uint64_t seed = 1;
   int bits = 8;
   int chessboardPairs = 0;
+  int charucoPairs = 0;
   int width = 1280;
   int height = 1024;
   int supersample = 2;
@@ -147,6 +179,9 @@ int main(int argc, char** argv) {
   app.add_option("--jitter-deg", flight.jitterDeg, "per-frame attitude jitter sigma (deg)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--chessboard-pairs", chessboardPairs, "chessboard views to render")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--charuco-pairs", charucoPairs,
+                 "ChArUco views to render (10x7 squares of 2 cm, 1.5 cm DICT_4X4_50 markers)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--width", width, "image width (px)")->check(CLI::Range(16, 16384));
   app.add_option("--height", height, "image height (px)")->check(CLI::Range(16, 16384));
@@ -245,9 +280,15 @@ int main(int argc, char** argv) {
     board << "poses"
           << "[";
     std::mt19937_64 rng(seed * 31337u + 5u);
+    const double sq = spec.squareM;
+    const std::vector<cv::Point3d> outline = {{-sq, -sq, 0},
+                                              {spec.cols * sq, -sq, 0},
+                                              {-sq, spec.rows * sq, 0},
+                                              {spec.cols * sq, spec.rows * sq, 0}};
+    const cv::Vec3d boardCentre((spec.cols - 1) * sq * 0.5, (spec.rows - 1) * sq * 0.5, 0.0);
     for (int k = 0; k < chessboardPairs; ++k) {
       BoardPose pose;
-      if (!randomBoardPose(rng, rig, spec, &pose)) {
+      if (!randomBoardPose(rng, rig, outline, boardCentre, &pose)) {
         return fail("chessboard: no board pose fits both cameras at this image size");
       }
       for (int c = 0; c < 2; ++c) {
@@ -267,14 +308,55 @@ int main(int argc, char** argv) {
     board.release();
     std::printf("\n");
   }
+  if (charucoPairs > 0) {
+    const CharucoSpec spec;
+    const TexturedBoardSpec texture = charucoTexture(spec);
+    for (const char* sub : {"charuco/cam0", "charuco/cam1"}) {
+      fs::create_directories(out / sub, ec);
+      if (ec) return fail((out / sub).string() + ": " + ec.message());
+    }
+    cv::FileStorage board((out / "charuco" / "board.yml").string(), cv::FileStorage::WRITE);
+    board << "squares_x" << spec.squaresX << "squares_y" << spec.squaresY << "square_size_m"
+          << spec.squareM << "marker_size_m" << spec.markerM << "dictionary" << spec.dictionary;
+    board << "poses"
+          << "[";
+    // Its own generator: the chessboard views stay the same with or without these.
+    std::mt19937_64 rng(seed * 7331u + 11u);
+    const double w = spec.squaresX * spec.squareM;
+    const double h = spec.squaresY * spec.squareM;
+    const std::vector<cv::Point3d> outline = {{0, 0, 0}, {w, 0, 0}, {0, h, 0}, {w, h, 0}};
+    const cv::Vec3d boardCentre(0.5 * w, 0.5 * h, 0.0);
+    for (int k = 0; k < charucoPairs; ++k) {
+      BoardPose pose;
+      if (!randomBoardPose(rng, rig, outline, boardCentre, &pose)) {
+        return fail("charuco: no board pose fits both cameras at this image size");
+      }
+      for (int c = 0; c < 2; ++c) {
+        const cv::Mat image = caster.renderTexturedBoard(
+            c, pose, texture, settings, 2'000'000u + static_cast<std::uint64_t>(k));
+        char name[32];
+        std::snprintf(name, sizeof name, "%03d.png", k);
+        const fs::path file = out / "charuco" / ("cam" + std::to_string(c)) / name;
+        if (!writeImage(file, image)) return fail(file.string() + ": cannot write image");
+      }
+      board << "{"
+            << "R" << cv::Mat(pose.R) << "t" << cv::Mat(pose.t) << "}";
+      std::printf("\rcharuco %d/%d", k + 1, charucoPairs);
+      std::fflush(stdout);
+    }
+    board << "]";
+    board.release();
+    std::printf("\n");
+  }
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::printf(
       "wrote %s: %d frame pairs %dx%d %d-bit, calibration.yml, ground_truth.csv, scene.yml (%d "
-      "trees)%s in %.1f s\n",
+      "trees)%s%s in %.1f s\n",
       out.string().c_str(), flight.frames, width, height, bits, trees,
       chessboardPairs > 0 ? (", " + std::to_string(chessboardPairs) + " chessboard pairs").c_str()
                           : "",
+      charucoPairs > 0 ? (", " + std::to_string(charucoPairs) + " ChArUco pairs").c_str() : "",
       seconds);
   return 0;
 }
