@@ -74,10 +74,15 @@ double ssimCore(const cv::Mat& a, const cv::Mat& b, double offset, double c1, do
 }
 
 // The SIMD width comes from the compiler's vectoriser; on x86-64 the row
-// loops are also built for AVX2+FMA and picked at run time (ifunc).
+// loops are also built for x86-64-v3 (AVX2 with FMA) and x86-64-v4 (AVX-512)
+// and picked at run time (ifunc); aarch64 vectorises with NEON as it is.
+// ("avx2,fma" would have made two clones, AVX2 without FMA and FMA alone:
+// 2.46 ms per 1/2-scale SSIM against 1.61 ms with these, BM_QualitySsim, one
+// run on an AVX-512 machine.)
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && \
     !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
-#define ALIGND_SSIM_CLONES __attribute__((target_clones("avx2,fma", "default")))
+#define ALIGND_SSIM_CLONES \
+  __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #else
 #define ALIGND_SSIM_CLONES
 #endif
@@ -165,7 +170,7 @@ double windowColumnsSsim(const float* const* in, const float* g, int n, float* _
 // dst (CV_32F, src.size()/k) = mean of each k x k block of src (8 or 16 bit)
 // minus `offset`; k is 2 or 4 (validateQualityOptions).
 template <typename T>
-void shrink(const cv::Mat& src, int k, float offset, cv::Mat& dst) {
+ALIGND_SSIM_CLONES void shrink(const cv::Mat& src, int k, float offset, cv::Mat& dst) {
   const float scale = 1.0f / static_cast<float>(k * k);
   for (int y = 0; y < dst.rows; ++y) {
     float* d = dst.ptr<float>(y);
