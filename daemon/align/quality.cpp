@@ -33,9 +33,11 @@ double rangeFor(int depth, double dataRange) {
 // from cancelling in float; the luminance term adds it back.
 // Every other Mat must be of a's size and type (or empty in the allocating
 // form); blurs are isolated so that pixels outside a ROI are never read.
+// With `mask` (CV_8UC1, a's size), the map is averaged over the pixels
+// where it is non-zero only (NaN if none).
 double ssimCore(const cv::Mat& a, const cv::Mat& b, double offset, double c1, double c2,
                 cv::Mat& aa, cv::Mat& bb, cv::Mat& ab, cv::Mat& muA, cv::Mat& muB, cv::Mat& sAA,
-                cv::Mat& sBB, cv::Mat& sAB) {
+                cv::Mat& sBB, cv::Mat& sAB, const cv::Mat* mask = nullptr) {
   const int border = cv::BORDER_REFLECT | cv::BORDER_ISOLATED;
   const cv::Size win(kWindow, kWindow);
   cv::multiply(a, a, aa);
@@ -52,7 +54,9 @@ double ssimCore(const cv::Mat& a, const cv::Mat& b, double offset, double c1, do
   double sum = 0.0;
   const int rows = a.rows - 2 * kBorder;
   const int cols = a.cols - 2 * kBorder;
+  double counted = 0.0;
   for (int y = kBorder; y < a.rows - kBorder; ++y) {
+    const std::uint8_t* m = mask != nullptr ? mask->ptr<std::uint8_t>(y) : nullptr;
     const float* ma = muA.ptr<float>(y);
     const float* mb = muB.ptr<float>(y);
     const float* saa = sAA.ptr<float>(y);
@@ -60,6 +64,8 @@ double ssimCore(const cv::Mat& a, const cv::Mat& b, double offset, double c1, do
     const float* sab = sAB.ptr<float>(y);
     double rowSum = 0.0;
     for (int x = kBorder; x < a.cols - kBorder; ++x) {
+      if (m != nullptr && m[x] == 0) continue;
+      counted += 1.0;
       const float va = saa[x] - ma[x] * ma[x];
       const float vb = sbb[x] - mb[x] * mb[x];
       const float cov = sab[x] - ma[x] * mb[x];
@@ -70,6 +76,7 @@ double ssimCore(const cv::Mat& a, const cv::Mat& b, double offset, double c1, do
     }
     sum += rowSum;
   }
+  if (mask != nullptr) return counted > 0.0 ? sum / counted : kNaN;
   return sum / (static_cast<double>(rows) * cols);
 }
 
@@ -214,7 +221,10 @@ Status validateQualityOptions(const QualityOptions& o) {
   return Status::ok();
 }
 
-double ssim(const cv::Mat& a, const cv::Mat& b, double dataRange) {
+namespace {
+
+// ssim() and ssimMasked(): mask null or CV_8UC1 of a's size.
+double ssimAllocating(const cv::Mat& a, const cv::Mat& b, const cv::Mat* mask, double dataRange) {
   if (a.size() != b.size() || a.type() != b.type() || a.channels() != 1 || a.rows <= 2 * kBorder ||
       a.cols <= 2 * kBorder) {
     return kNaN;
@@ -225,7 +235,18 @@ double ssim(const cv::Mat& a, const cv::Mat& b, double dataRange) {
   a.convertTo(fa, CV_32F, 1.0, -offset);
   b.convertTo(fb, CV_32F, 1.0, -offset);
   return ssimCore(fa, fb, offset, (0.01 * l) * (0.01 * l), (0.03 * l) * (0.03 * l), aa, bb, ab, muA,
-                  muB, sAA, sBB, sAB);
+                  muB, sAA, sBB, sAB, mask);
+}
+
+}  // namespace
+
+double ssim(const cv::Mat& a, const cv::Mat& b, double dataRange) {
+  return ssimAllocating(a, b, nullptr, dataRange);
+}
+
+double ssimMasked(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask, double dataRange) {
+  if (mask.size() != a.size() || mask.type() != CV_8UC1) return kNaN;
+  return ssimAllocating(a, b, &mask, dataRange);
 }
 
 Result<SsimMeter> SsimMeter::create(const QualityOptions& options, cv::Size imageSize,

@@ -29,6 +29,11 @@ Status validateQualityOptions(const QualityOptions& options);
 // tools and tests; a and b of one size and type (8/16-bit or float, one
 // channel). NaN if the images are smaller than the window.
 double ssim(const cv::Mat& a, const cv::Mat& b, double dataRange = 0.0);
+// The same SSIM map averaged over the pixels where `mask` (CV_8UC1, a's
+// size) is non-zero instead of over all of them (still without the border;
+// each window reads the whole image, masked or not). NaN as ssim(), for a
+// mask of another size or type, or when no pixel counts.
+double ssimMasked(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask, double dataRange = 0.0);
 
 // SSIM over the valid overlap of two aligned images, optionally on a shrunk
 // copy (the scale is recorded with each score). Buffers are sized at

@@ -19,6 +19,16 @@
 // ground truth: the error is that of the ground under trees too (a tree's
 // own pixels are not scored as tree, so SSIM, not EPE, shows them).
 //
+// Where the simulator's scene is known (<data>/scene.yml, or per frame
+// <data>/scenes.csv: frame,scene with the scene file relative to <data>),
+// each pair also gets the SSIM over its ground pixels: the SSIM map of the
+// overlap averaged over the output pixels whose reference pixel sees the
+// ground (RayCaster::groundMask of camera 0) at a point camera 1 sees too
+// (its groundMask at the point's true projection), and the fraction of the
+// overlap they make up. Parallax of raised objects (a tree keeps its own
+// disparity when the ground's is right) then stays out of that score, which
+// is left to the alignment error on the ground.
+//
 // A flight is one continuous sequence (the tracker runs across it) or, with
 // --independent-pairs, a set of unrelated pairs (the tracker acquires each
 // pair on its own: it measures at the start disparity, rebuilds, and repeats
@@ -33,6 +43,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -52,7 +63,9 @@
 #include "daemon/align/disparity_tracker.h"
 #include "daemon/align/quality.h"
 #include "daemon/align/rig_aligner.h"
+#include "tools/simulate/ground_scene.h"
 #include "tools/simulate/ground_truth.h"
+#include "tools/simulate/ray_caster.h"
 
 namespace fs = std::filesystem;
 using namespace alignd;
@@ -76,6 +89,8 @@ struct PairResult {
   double timeMs = 0.0;
   double ssimWhole = 0.0;
   double ssimOverlap = 0.0;
+  double ssimGround = std::nan("");      // over the overlap's ground pixels
+  double groundFraction = std::nan("");  // of the overlap's pixels
   double epeMean = 0.0;
   double epeP95 = 0.0;
   double disparity = 0.0;  // in use (fused methods)
@@ -197,7 +212,8 @@ cv::Mat overlay(const cv::Mat& ref, const cv::Mat& other) {
 }
 
 struct Stats {
-  double min = 0, max = 0, mean = 0, median = 0, sd = 0;
+  double min = std::nan(""), max = std::nan(""), mean = std::nan(""), median = std::nan(""),
+         sd = std::nan("");
 };
 Stats stats(std::vector<double> v) {
   Stats s;
@@ -215,6 +231,82 @@ Stats stats(std::vector<double> v) {
   for (double x : v) sq += (x - s.mean) * (x - s.mean);
   s.sd = n > 1 ? std::sqrt(sq / static_cast<double>(n - 1)) : 0.0;
   return s;
+}
+
+// scene.yml as GroundScene::save writes it (seed, ground_plane_z_m, trees).
+Result<sim::GroundScene> readScene(const fs::path& path) {
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path.string(), cv::FileStorage::READ)) {
+      return Status::error(path.string() + ": cannot open");
+    }
+    const cv::FileNode seedNode = fs["seed"];
+    if (!seedNode.isString() && !seedNode.isInt()) {
+      return Status::error(path.string() + ": field 'seed' missing");
+    }
+    const std::string seedText =
+        seedNode.isString() ? seedNode.string() : std::to_string(static_cast<int>(seedNode));
+    char* end = nullptr;
+    const unsigned long long seed = std::strtoull(seedText.c_str(), &end, 10);
+    if (seedText.empty() || *end != '\0') {
+      return Status::error(path.string() + ": field 'seed': not a number");
+    }
+    if (const cv::FileNode z = fs["ground_plane_z_m"];
+        !z.empty() && static_cast<double>(z) != 0.0) {
+      return Status::error(path.string() + ": field 'ground_plane_z_m': only 0 is supported");
+    }
+    std::vector<sim::Tree> trees;
+    const cv::FileNode list = fs["trees"];
+    if (!list.empty() && !list.isSeq()) {
+      return Status::error(path.string() + ": field 'trees': not a list");
+    }
+    for (const cv::FileNode& t : list) {
+      for (const char* key : {"centre_x_m", "centre_y_m", "radius_m", "height_m"}) {
+        if (!t[key].isReal() && !t[key].isInt()) {
+          return Status::error(path.string() + ": trees[" + std::to_string(trees.size()) +
+                               "]: field '" + key + "' missing");
+        }
+      }
+      sim::Tree tree;
+      tree.centre =
+          cv::Vec2d(static_cast<double>(t["centre_x_m"]), static_cast<double>(t["centre_y_m"]));
+      tree.radius = static_cast<double>(t["radius_m"]);
+      tree.height = static_cast<double>(t["height_m"]);
+      trees.push_back(tree);
+    }
+    return sim::GroundScene(seed, std::move(trees));
+  } catch (const cv::Exception& e) {
+    return Status::error(path.string() + ": " + e.what());
+  }
+}
+
+// 255 at camera 0's raw pixels that see the ground at a point camera 1 also
+// sees (the simulator's ground masks of both cameras, camera 1's read at the
+// point's true projection), else 0.
+cv::Mat groundInBothCameras(const sim::RayCaster& caster, const sim::RigPose& pose,
+                            const sim::GroundScene& scene, const GroundTruthProjector& gt,
+                            const sim::GroundPlane& plane) {
+  cv::Mat ground = caster.groundMask(0, pose, scene);
+  const cv::Mat mask1 = caster.groundMask(1, pose, scene);
+  if (cv::countNonZero(mask1) == static_cast<int>(mask1.total())) return ground;
+  std::vector<cv::Point2d> src0;
+  for (int y = 0; y < ground.rows; ++y) {
+    const auto* g = ground.ptr<std::uint8_t>(y);
+    for (int x = 0; x < ground.cols; ++x) {
+      if (g[x] != 0) src0.emplace_back(x, y);
+    }
+  }
+  if (src0.empty()) return ground;
+  const std::vector<cv::Point2d> src1 = gt.project(src0, plane);
+  for (std::size_t i = 0; i < src0.size(); ++i) {
+    const int u = static_cast<int>(std::lround(src1[i].x));
+    const int v = static_cast<int>(std::lround(src1[i].y));
+    const bool seen =
+        u >= 0 && v >= 0 && u < mask1.cols && v < mask1.rows && mask1.at<std::uint8_t>(v, u) != 0;
+    if (!seen)
+      ground.at<std::uint8_t>(static_cast<int>(src0[i].y), static_cast<int>(src0[i].x)) = 0;
+  }
+  return ground;
 }
 
 cv::Mat boxPlot(const std::vector<std::string>& names,
@@ -329,6 +421,44 @@ int main(int argc, char** argv) {
     }
   }
 
+  // The scene of each frame, for the ground masks: per frame from
+  // scenes.csv, else one scene.yml for all; without either no ground SSIM.
+  std::map<std::string, sim::GroundScene> sceneFiles;
+  std::map<int, const sim::GroundScene*> frameScenes;
+  const sim::GroundScene* flightScene = nullptr;
+  auto sceneAt = [&](const std::string& file) -> Result<const sim::GroundScene*> {
+    if (auto it = sceneFiles.find(file); it != sceneFiles.end()) return &it->second;
+    Result<sim::GroundScene> scene = readScene(data / file);
+    if (!scene) return Status::error(scene.message());
+    return &sceneFiles.emplace(file, std::move(scene).value()).first->second;
+  };
+  if (const fs::path sp = data / "scenes.csv"; fs::exists(sp)) {
+    std::ifstream in(sp);
+    std::string line;
+    int lineNo = 0;
+    while (std::getline(in, line)) {
+      ++lineNo;
+      if (lineNo == 1 || line.empty()) continue;  // header frame,scene
+      const auto comma = line.find(',');
+      char* end = nullptr;
+      const long f = std::strtol(line.c_str(), &end, 10);
+      if (comma == std::string::npos || end != line.c_str() + comma || comma + 1 >= line.size()) {
+        return fail(sp.string() + ":" + std::to_string(lineNo) + ": expected frame,scene");
+      }
+      Result<const sim::GroundScene*> scene = sceneAt(line.substr(comma + 1));
+      if (!scene) return fail(sp.string() + ":" + std::to_string(lineNo) + ": " + scene.message());
+      frameScenes[static_cast<int>(f)] = scene.value();
+    }
+  } else if (fs::exists(data / "scene.yml")) {
+    Result<const sim::GroundScene*> scene = sceneAt("scene.yml");
+    if (!scene) return fail(scene.message());
+    flightScene = scene.value();
+  }
+  std::unique_ptr<sim::RayCaster> caster;
+  if (flightScene != nullptr || !frameScenes.empty()) {
+    caster = std::make_unique<sim::RayCaster>(rig.value(), 1);
+  }
+
   std::vector<std::string> methods = {"published", "fixed", "altitude", "tracked", "lk"};
   if (kernel != "opencv") methods.insert(methods.begin() + 2, "fixed-opencv");
   if (!skipEcc) methods.push_back("ecc");
@@ -372,12 +502,38 @@ int main(int argc, char** argv) {
       return fail((data / "cam*" / name).string() + ": cannot read");
     if (raw0.size() != size || raw1.size() != size) return fail(std::string(name) + ": wrong size");
 
+    // Camera 0's raw pixels on ground both cameras see (empty: scene unknown).
+    cv::Mat ground0;
+    const sim::GroundScene* scene = flightScene;
+    if (auto it = frameScenes.find(row.frame); it != frameScenes.end()) scene = it->second;
+    if (scene != nullptr) {
+      const sim::RigPose pose =
+          sim::RigPose::nadir(row.xM, row.yM, row.altitudeM, row.rollDeg, row.pitchDeg, row.yawDeg);
+      ground0 = groundInBothCameras(*caster, pose, *scene, gt, row.plane);
+    } else if (!frameScenes.empty()) {
+      return fail((data / "scenes.csv").string() + ": no scene for frame " +
+                  std::to_string(row.frame));
+    }
+    // The ground mask in a rectified method's output frame (reference map x0, y0).
+    auto groundRectified = [&](const cv::Mat& x0, const cv::Mat& y0) {
+      cv::Mat g;
+      if (!ground0.empty()) {
+        cv::remap(ground0, g, x0, y0, cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
+      }
+      return g;
+    };
+
+    // ground: the ground mask in the output frame of a and b (may be empty).
     auto record = [&](const std::string& method, PairResult r, const cv::Mat& a, const cv::Mat& b,
-                      cv::Rect overlap) {
+                      cv::Rect overlap, const cv::Mat& ground) {
       r.frame = row.frame;
       if (auto g = groups.find(row.frame); g != groups.end()) r.group = g->second;
       r.ssimWhole = ssim(a, b);
       r.ssimOverlap = overlap.area() > 0 ? ssim(a(overlap), b(overlap)) : std::nan("");
+      if (!ground.empty() && overlap.area() > 0) {
+        r.ssimGround = ssimMasked(a(overlap), b(overlap), ground(overlap));
+        r.groundFraction = cv::countNonZero(ground(overlap)) / static_cast<double>(overlap.area());
+      }
       auto& w = worst[method];
       if (std::isfinite(r.epeMean) && (w.second.empty() || r.epeMean > w.first)) {
         w = {r.epeMean, overlay(a, b)};
@@ -399,7 +555,8 @@ int main(int argc, char** argv) {
       r.timeMs = msSince(t0);
       r.disparity = fixedDisparity;
       epeRectified(fixedFloat, fixedMaps->validOverlap, gt, row.plane, &r);
-      record("published", r, out0, out1, fixedMaps->validOverlap);
+      record("published", r, out0, out1, fixedMaps->validOverlap,
+             groundRectified(published.x[0], published.y[0]));
     }
     auto fused = [&](const std::string& method, const MapSet& maps) {
       PairResult r;
@@ -408,9 +565,9 @@ int main(int argc, char** argv) {
       maps.maps[1].apply(raw1, out1);
       r.timeMs = msSince(t0);
       r.disparity = maps.disparityPx;
-      epeRectified(floatMaps(aligner.value(), maps.disparityPx), maps.validOverlap, gt, row.plane,
-                   &r);
-      record(method, r, out0, out1, maps.validOverlap);
+      const FloatMaps fm = floatMaps(aligner.value(), maps.disparityPx);
+      epeRectified(fm, maps.validOverlap, gt, row.plane, &r);
+      record(method, r, out0, out1, maps.validOverlap, groundRectified(fm.x[0], fm.y[0]));
     };
     fused("fixed", *fixedMaps);
     if (kernel != "opencv") fused("fixed-opencv", *fixedOpenCvMaps);
@@ -474,7 +631,7 @@ int main(int argc, char** argv) {
       r.timeMs = msSince(t0);
       const cv::Rect ov = warpedOverlap(H, size);
       epeHomography(H, ov, gt, row.plane, &r);
-      record("lk", r, raw0, out1, ov);
+      record("lk", r, raw0, out1, ov, ground0);
     }
     if (!skipEcc) {
       PairResult r;
@@ -507,7 +664,7 @@ int main(int argc, char** argv) {
       const cv::Mat fwd = Hd.inv();  // out(p) = raw1(Hd p): raw1 -> out is Hd^-1
       const cv::Rect ov = warpedOverlap(fwd, size);
       epeHomography(fwd, ov, gt, row.plane, &r);
-      record("ecc", r, raw0, out1, ov);
+      record("ecc", r, raw0, out1, ov, ground0);
     }
     std::printf("\rframe %d/%zu", row.frame + 1, truth->size());
     std::fflush(stdout);
@@ -516,11 +673,12 @@ int main(int argc, char** argv) {
 
   std::ofstream pairs(out / "pairs.csv");
   pairs << "method,frame,group,time_ms,ssim_whole,ssim_overlap,epe_mean_px,epe_p95_px,"
-           "disparity_px\n";
+           "disparity_px,ssim_ground,ground_fraction\n";
   for (const std::string& m : methods) {
     for (const PairResult& r : results[m]) {
       pairs << m << ',' << r.frame << ',' << r.group << ',' << r.timeMs << ',' << r.ssimWhole << ','
-            << r.ssimOverlap << ',' << r.epeMean << ',' << r.epeP95 << ',' << r.disparity << '\n';
+            << r.ssimOverlap << ',' << r.epeMean << ',' << r.epeP95 << ',' << r.disparity << ','
+            << r.ssimGround << ',' << r.groundFraction << '\n';
     }
   }
   // Tables: every method over all pairs ("all"), then per group.
@@ -530,8 +688,9 @@ int main(int argc, char** argv) {
       groupNames.push_back(g);
     }
   }
-  const std::vector<std::string> quantities = {"time_ms", "ssim_whole", "ssim_overlap",
-                                               "epe_mean_px", "epe_p95_px"};
+  const std::vector<std::string> quantities = {"time_ms",        "ssim_whole", "ssim_overlap",
+                                               "epe_mean_px",    "epe_p95_px", "ssim_ground",
+                                               "ground_fraction"};
   std::ofstream summary(out / "summary.csv");
   std::ofstream markdown(out / "summary.md");
   summary << "group,method,quantity,n,min,max,mean,median,sd\n";
@@ -550,6 +709,9 @@ int main(int argc, char** argv) {
         q["ssim_overlap"].push_back(r.ssimOverlap);
         q["epe_mean_px"].push_back(r.epeMean);
         q["epe_p95_px"].push_back(r.epeP95);
+        // Only pairs with a known scene (and ground in the overlap) count.
+        if (std::isfinite(r.ssimGround)) q["ssim_ground"].push_back(r.ssimGround);
+        if (std::isfinite(r.groundFraction)) q["ground_fraction"].push_back(r.groundFraction);
       }
       if (g == "all") boxes.push_back(q["ssim_overlap"]);
       for (const std::string& name : quantities) {

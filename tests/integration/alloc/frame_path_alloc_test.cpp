@@ -260,6 +260,7 @@ struct Param {
   bool tracker;  // disparity tracking (PipelineOptions::trackDisparity)
   const char* name;
   bool raw = false;  // storage.raw: the raw frames kept until written and stored too
+  int level = 1;     // PNG level, or the TIFF codec's level
 };
 
 class FramePathAllocation : public ::testing::TestWithParam<Param> {};
@@ -340,6 +341,8 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
   storage.cameras = 2;
   storage.format = GetParam().format;
   storage.tiffCodec = GetParam().codec;
+  storage.tiffLevel = GetParam().level;
+  storage.pngLevel = GetParam().level;
   storage.minFreeBytes = 0;
   storage.fsync = FsyncPolicy::kIndex;
   storage.rawEnabled = GetParam().raw;
@@ -430,12 +433,16 @@ INSTANTIATE_TEST_SUITE_P(
                       Param{ImageFormat::kPgm, TiffCodec::kNone, false, true, "pgm_tracker"}),
     nameOf);
 
-// Known to allocate per set (libtiff/libzstd); run with
+// Known to allocate per set (libtiff with libzstd or zlib, libpng with zlib:
+// the codecs allocate their state per image); run with
 // --gtest_also_run_disabled_tests for the counts.
-INSTANTIATE_TEST_SUITE_P(DISABLED_KnownToAllocate, FramePathAllocation,
-                         ::testing::Values(Param{ImageFormat::kTiff, TiffCodec::kZstd, false, false,
-                                                 "tiff_zstd"}),
-                         nameOf);
+INSTANTIATE_TEST_SUITE_P(
+    DISABLED_KnownToAllocate, FramePathAllocation,
+    ::testing::Values(Param{ImageFormat::kTiff, TiffCodec::kZstd, false, false, "tiff_zstd"},
+                      Param{ImageFormat::kTiff, TiffCodec::kDeflate, false, false, "tiff_deflate"},
+                      Param{ImageFormat::kPng, TiffCodec::kNone, false, false, "png1", false, 1},
+                      Param{ImageFormat::kPng, TiffCodec::kNone, false, false, "png6", false, 6}),
+    nameOf);
 
 }  // namespace
 }  // namespace alignd

@@ -109,6 +109,21 @@ TEST(MethodComparison, EndPointErrorClaimsHoldOnASmallBenchmark) {
     EXPECT_GT(summaryValue(summary, "120m-flat", "fixed", "epe_mean_px", "median"), 8.0);
   }
   {
+    // Over flat ground every overlap pixel is ground both cameras see (the
+    // scenes from scenes.csv): the ground SSIM is the overlap's.
+    SCOPED_TRACE("SSIM over the ground pixels of flat pairs");
+    int scored = 0;
+    for (const auto& row : readCsv(results / "pairs" / "pairs.csv")) {
+      const std::string m = row.at("method");
+      if (m != "tracked" && m != "lk" && m != "published") continue;
+      EXPECT_NEAR(number(row, "ground_fraction"), 1.0, 1e-9) << m << " " << row.at("frame");
+      EXPECT_NEAR(number(row, "ssim_ground"), number(row, "ssim_overlap"), 1e-9)
+          << m << " " << row.at("frame");
+      ++scored;
+    }
+    EXPECT_EQ(scored, 18);
+  }
+  {
     SCOPED_TRACE("the tracker follows the climb in alignd-compare");
     std::vector<double> tracked, fixed;
     for (const auto& row : readCsv(results / "climb" / "pairs.csv")) {

@@ -68,6 +68,31 @@ TEST(Ssim, DegradationLowersIt) {
   EXPECT_GT(heavy, 0.0);
 }
 
+// The masked mean: a mask over everything gives ssim(); over the left half
+// of a pair whose right half disagrees it scores the left half alone (the
+// windows near the mask's edge still read the right half: kept 20 px off).
+TEST(Ssim, MaskedAveragesOverTheMaskOnly) {
+  const cv::Mat a = texture({320, 240}, 3);
+  cv::Mat b = a.clone();
+  withNoise(a, 40.0, 7)(cv::Rect(160, 0, 160, 240)).copyTo(b(cv::Rect(160, 0, 160, 240)));
+  const cv::Mat all(a.size(), CV_8UC1, cv::Scalar(255));
+  EXPECT_DOUBLE_EQ(ssimMasked(a, b, all), ssim(a, b));
+
+  cv::Mat left(a.size(), CV_8UC1, cv::Scalar(0));
+  left(cv::Rect(0, 0, 140, 240)).setTo(255);
+  cv::Mat right(a.size(), CV_8UC1, cv::Scalar(0));
+  right(cv::Rect(180, 0, 140, 240)).setTo(255);
+  EXPECT_NEAR(ssimMasked(a, b, left), 1.0, 1e-6);
+  EXPECT_LT(ssimMasked(a, b, right), 0.8);
+  EXPECT_LT(ssim(a, b), ssimMasked(a, b, left));
+  EXPECT_GT(ssim(a, b), ssimMasked(a, b, right));
+
+  // No pixel counts, or a mask of another size or type: NaN.
+  EXPECT_TRUE(std::isnan(ssimMasked(a, b, cv::Mat(a.size(), CV_8UC1, cv::Scalar(0)))));
+  EXPECT_TRUE(std::isnan(ssimMasked(a, b, cv::Mat(10, 10, CV_8UC1, cv::Scalar(255)))));
+  EXPECT_TRUE(std::isnan(ssimMasked(a, b, cv::Mat(a.size(), CV_32F, cv::Scalar(1)))));
+}
+
 TEST(SsimMeter, MeasuresOnlyTheOverlap) {
   const cv::Size size(640, 480);
   const cv::Rect overlap(30, 20, 560, 420);
