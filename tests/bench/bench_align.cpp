@@ -5,15 +5,21 @@
 // fast kernel, single remaps at 8 and 16 bit, a memcpy of the same bytes as
 // the floor, fresh (first-touch) against pre-faulted output buffers, the
 // reference-geometry mode (one remap per pair, or two with an undistorted
-// reference) through both kernels, and map
-// building, disparity estimation (DisparityTracker) and quality scoring
-// (SsimMeter). Outputs are pre-sized unless the name says "Fresh".
+// reference) through both kernels, every pair path interleaved in one loop
+// for its ratio to the published one (BM_PairRatios), and map building,
+// disparity estimation (DisparityTracker) and quality scoring (SsimMeter).
+// Outputs are pre-sized unless the name says "Fresh".
 #include <sys/mman.h>
+#include <time.h>
 
+#include <algorithm>
 #include <cstring>
+#include <functional>
 #include <map>
 #include <memory>
+#include <string>
 #include <utility>
+#include <vector>
 
 #include <benchmark/benchmark.h>
 #include <opencv2/calib3d.hpp>
@@ -205,6 +211,83 @@ BENCHMARK_CAPTURE(BM_PairReference, passthrough_cv, 0, 0)->Apply(sizesAndThreads
 BENCHMARK_CAPTURE(BM_PairReference, passthrough_fast, 0, 1)->Apply(sizesAndThreads);
 BENCHMARK_CAPTURE(BM_PairReference, undistort_cv, 1, 0)->Apply(sizesAndThreads);
 BENCHMARK_CAPTURE(BM_PairReference, undistort_fast, 1, 1)->Apply(sizesAndThreads);
+
+// The pair paths above in one loop: each iteration runs every path once (in
+// an order rotated per iteration) timed on the process CPU clock, and the
+// counters are the medians over the iterations of each path's time over the
+// published path's of the same iteration ("<path>/published"), and of each
+// path's time ("<path>_ms"). Separate benchmarks move by up to 20 % with the
+// shared machine's drift; within one iteration numerator and denominator
+// drift alike.
+double processCpuMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0 : v[v.size() / 2];
+}
+
+void BM_PairRatios(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  cv::Mat out[2] = {cv::Mat(r.size, CV_8UC1), cv::Mat(r.size, CV_8UC1)};
+  cv::Mat rect1(r.size, CV_8UC1);
+  bool failed = false;
+  auto apply = [&](const MapSet& maps) {
+    for (int c = 0; c < 2; ++c)
+      failed |= !maps.maps[static_cast<std::size_t>(c)].apply(r.src8[c], out[c]);
+  };
+  struct Path {
+    const char* name;
+    std::function<void()> run;
+    std::vector<double> ms;
+  };
+  std::vector<Path> paths = {
+      {"published",
+       [&] {
+         cv::remap(r.src8[0], out[0], r.floatX[0], r.floatY[0], cv::INTER_LINEAR,
+                   cv::BORDER_CONSTANT);
+         cv::remap(r.src8[1], rect1, r.floatX[1], r.floatY[1], cv::INTER_LINEAR,
+                   cv::BORDER_CONSTANT);
+         cv::warpAffine(rect1, out[1], r.shift, r.size, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+       },
+       {}},
+      {"fused_cv", [&] { apply(*r.fused); }, {}},
+      {"fused_fast",
+       [&] {
+         for (int c = 0; c < 2; ++c) failed |= !r.fast8[c]->remap(r.src8[c], out[c]);
+       },
+       {}},
+      {"ref_pass_cv", [&] { apply(*r.reference[0][0]); }, {}},
+      {"ref_pass_fast", [&] { apply(*r.reference[0][1]); }, {}},
+      {"ref_undist_cv", [&] { apply(*r.reference[1][0]); }, {}},
+      {"ref_undist_fast", [&] { apply(*r.reference[1][1]); }, {}},
+  };
+  std::size_t first = 0;
+  for (auto _ : state) {
+    for (std::size_t k = 0; k < paths.size(); ++k) {
+      Path& p = paths[(first + k) % paths.size()];
+      const double t0 = processCpuMs();
+      p.run();
+      p.ms.push_back(processCpuMs() - t0);
+    }
+    first = (first + 1) % paths.size();
+    benchmark::DoNotOptimize(out[1].data);
+  }
+  if (failed) state.SkipWithError("a path failed");
+  setCounters(state, threads, 2.0 * r.size.area() * static_cast<double>(paths.size()));
+  const std::vector<double>& published = paths[0].ms;
+  for (const Path& p : paths) {
+    std::vector<double> ratio(p.ms.size());
+    for (std::size_t i = 0; i < p.ms.size(); ++i) ratio[i] = p.ms[i] / published[i];
+    state.counters[std::string(p.name) + "_ms"] = median(p.ms);
+    if (&p != &paths[0]) state.counters[std::string(p.name) + "/published"] = median(ratio);
+  }
+}
+BENCHMARK(BM_PairRatios)->Apply(sizesAndThreads);
 
 // ---- one image -------------------------------------------------------------
 
