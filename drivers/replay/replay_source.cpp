@@ -11,6 +11,7 @@
 #include <cctype>
 #include <cerrno>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -403,22 +404,20 @@ Status ReplaySource::start(FrameSink& sink) {
 void ReplaySource::stop() {
   if (state_ != State::kRunning) return;
   stopRequested_.store(true, std::memory_order_release);
+  stopWake_.notify();
   if (thread_.joinable()) thread_.join();
   state_ = State::kStopped;
 }
 
 bool ReplaySource::sleepUntil(std::int64_t deadlineMonoNs) const {
   for (;;) {
+    const std::uint32_t seen = stopWake_.epoch();  // before looking at the flag
     if (stopRequested_.load(std::memory_order_acquire)) return false;
     const std::int64_t now = monotonicNs();
     if (now >= deadlineMonoNs) return true;
-    // Absolute deadlines: oversleeping one frame does not shift the next. Waking
-    // every kStopPollNs bounds how long stop() waits.
-    const std::int64_t wake = std::min(deadlineMonoNs, now + kStopPollNs);
-    timespec ts{};
-    ts.tv_sec = static_cast<time_t>(wake / 1'000'000'000);
-    ts.tv_nsec = static_cast<long>(wake % 1'000'000'000);
-    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr);  // EINTR: loop again
+    // Absolute deadlines: oversleeping one frame does not shift the next. A
+    // timeout, stop()'s notify or a signal ends the wait; the loop re-checks.
+    stopWake_.waitFor(seen, std::chrono::nanoseconds(deadlineMonoNs - now));
   }
 }
 

@@ -7,6 +7,7 @@
 #include <thread>
 #include <vector>
 
+#include "daemon/core/wakeup.h"
 #include "drivers/frame_source.h"
 
 namespace alignd {
@@ -62,7 +63,7 @@ struct ReplayOptions {
 // Pacing: the capture thread reads and decodes frame i ahead of time, sleeps on
 // CLOCK_MONOTONIC with absolute deadlines (no drift) until start + (t_i - t_0)
 // (recorded timestamps) or start + i * period, then takes a pool frame, converts
-// into it and delivers it. stop() is noticed within kStopPollNs even mid-sleep.
+// into it and delivers it. stop() wakes it mid-sleep.
 // In fast mode nothing sleeps and the sink's acquire() provides backpressure.
 //
 // endOfStream() is called at most once: at the end of the recording (error
@@ -91,9 +92,6 @@ class ReplaySource final : public FrameSource {
   // -1 when the video does not say.
   std::int64_t frameCount() const { return frameCount_; }
 
-  // The longest the capture thread sleeps between checks for stop().
-  static constexpr std::int64_t kStopPollNs = 5'000'000;
-
  private:
   struct Impl;
   enum class State : std::uint8_t { kCreated, kOpened, kRunning, kStopped };
@@ -110,6 +108,9 @@ class ReplaySource final : public FrameSource {
   State state_ = State::kCreated;
   std::thread thread_;
   std::atomic<bool> stopRequested_{false};
+  // stop() wakes a paced capture thread from its sleep (one wake-up per frame
+  // instead of polling the flag).
+  mutable Wakeup stopWake_;
   std::atomic<std::uint64_t> framesRead_{0};
   std::atomic<std::uint64_t> droppedNoBuffer_{0};
   std::atomic<std::uint64_t> readErrors_{0};
