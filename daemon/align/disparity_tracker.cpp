@@ -778,9 +778,9 @@ DisparityMeasurement DisparityTracker::measure(const cv::Mat& reference, const c
   // Ground: the lowest dense cluster (see the header). The median shift
   // from the lower quartile; then, in case raised objects hold more than
   // three quarters of the tiles, from the 5th to the 20th percentiles: a
-  // cluster that lies wholly below the quartile's (its centre more than two
-  // cluster widths lower) and holds at least kGroundShare of the tiles is
-  // the ground (the lowest such one).
+  // cluster whose centre lies more than one cluster width below the
+  // quartile's and that holds at least kGroundShare of the tiles is the
+  // ground (the lowest such one).
   std::copy(values_.begin(), values_.begin() + n, scratch_.begin());
   std::sort(scratch_.begin(), scratch_.begin() + n);
   const double w = options_.groundClusterPx;
@@ -793,7 +793,7 @@ DisparityMeasurement DisparityTracker::measure(const cv::Mat& reference, const c
   for (int p = 5; p < 25; p += 5) {
     int m = 0;
     const double c = medianShift(scratch_, n, percentile(p), w, &m);
-    if (m >= dense && c < quartileCentre - 2 * w && c < centre) {
+    if (m >= dense && c < quartileCentre - w && c < centre) {
       centre = c;
       members = m;
     }

@@ -174,9 +174,11 @@ class DisparityFilter {
 // tiles' own spread. The median shift has neither bias while the ground holds
 // more than about a quarter of the tiles. Where raised objects hold more (a
 // tree filling most of the frame), median shifts from lower percentiles
-// (5th to 20th) find the ground below them: a cluster wholly below the
-// quartile's (more than 2 · groundClusterPx lower) holding at least a tenth
-// of the tiles (and minTiles) is taken, the lowest such one.
+// (5th to 20th) find the ground below them: a cluster whose centre lies
+// more than groundClusterPx below the quartile's (the median shift from the
+// quartile then never reached it) holding at least a tenth of the tiles (and
+// minTiles) is taken, the lowest such one. (Two widths missed a 10-20 m tree
+// seen from 120 m, 1-2.5 px above the ground, filling 65 % of the frame.)
 //
 // measure() and update() allocate nothing: buffers are sized at create() for
 // the largest overlap (the image size), the DFTs are FFTW plans made at

@@ -187,6 +187,27 @@ TEST(DisparityTracker, FollowsTheGroundWhenEightyPercentIsRaised) {
   EXPECT_GE(m.groundTiles, o.minTiles);
 }
 
+// The same with the tree only 0.75 px above the ground (a 10-20 m tree seen
+// from 120 m: 1-2.5 px at the benchmark rig's 12.6 px): the ground cluster
+// lies between one and two cluster widths (0.5 px) below the quartile's.
+TEST(DisparityTracker, FollowsTheGroundUnderALowTreeFillingMostOfTheFrame) {
+  const Texture tex(9);
+  const double ground = 0.4;
+  const double raised = 0.75;
+  auto onGround = [](int x) { return (x >= 80 && x < 176) || (x >= 400 && x < 496); };
+  const cv::Mat ref = tex.render(
+      kSize, [](int, int) { return 0.0; }, 1.0, 7);
+  const cv::Mat other = tex.render(
+      kSize, [&](int x, int) { return onGround(x) ? ground : ground - raised; }, 1.0, 8);
+  TrackerOptions o;
+  o.downscale = 1;
+  DisparityTracker tracker = makeTracker(o);
+  const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 20.0);
+  ASSERT_TRUE(m.valid);
+  EXPECT_NEAR(m.residualPx, -ground, 0.05);
+  EXPECT_LT(m.groundTiles, m.confidentTiles / 2);
+}
+
 TEST(DisparityTracker, RejectsTexturelessInput) {
   const Texture flat(3, 0.0);  // no waves: 128 plus noise
   const cv::Mat ref = flat.render(
