@@ -165,24 +165,28 @@ TEST(DisparityTracker, FollowsTheGroundWhenThirtyPercentIsRaised) {
   EXPECT_GE(m.groundTiles, m.confidentTiles / 2);
 }
 
-// A tree filling most of the frame: the ground shows in two strips, about a
-// fifth of the tiles. The lower quartile of the tiles lies on the tree; the
-// ground is still the lowest dense cluster.
-TEST(DisparityTracker, FollowsTheGroundWhenEightyPercentIsRaised) {
+// A tree filling most of the frame, `raisedPx` above the ground: the ground
+// shows in two strips, about a fifth of the tiles, with the disparity in use
+// 0.4 px too large for it (the expected residual -0.4 px).
+DisparityMeasurement measureUnderALargeTree(double raisedPx, const TrackerOptions& o) {
   const Texture tex(9);
-  const double ground = 0.4;
-  const double raised = 2.5;
   auto onGround = [](int x) { return (x >= 80 && x < 176) || (x >= 400 && x < 496); };
   const cv::Mat ref = tex.render(
       kSize, [](int, int) { return 0.0; }, 1.0, 7);
   const cv::Mat other = tex.render(
-      kSize, [&](int x, int) { return onGround(x) ? ground : ground - raised; }, 1.0, 8);
+      kSize, [&](int x, int) { return onGround(x) ? 0.4 : 0.4 - raisedPx; }, 1.0, 8);
+  DisparityTracker tracker = makeTracker(o);
+  return tracker.measure(ref, other, kOverlap, 20.0);
+}
+
+// The lower quartile of the tiles lies on the tree; the ground is still the
+// lowest dense cluster.
+TEST(DisparityTracker, FollowsTheGroundWhenEightyPercentIsRaised) {
   TrackerOptions o;
   o.downscale = 1;
-  DisparityTracker tracker = makeTracker(o);
-  const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 20.0);
+  const DisparityMeasurement m = measureUnderALargeTree(2.5, o);
   ASSERT_TRUE(m.valid);
-  EXPECT_NEAR(m.residualPx, -ground, 0.05);
+  EXPECT_NEAR(m.residualPx, -0.4, 0.05);
   EXPECT_LT(m.groundTiles, m.confidentTiles / 2);  // most tiles were the tree's
   EXPECT_GE(m.groundTiles, o.minTiles);
 }
@@ -191,20 +195,11 @@ TEST(DisparityTracker, FollowsTheGroundWhenEightyPercentIsRaised) {
 // from 120 m: 1-2.5 px at the benchmark rig's 12.6 px): the ground cluster
 // lies between one and two cluster widths (0.5 px) below the quartile's.
 TEST(DisparityTracker, FollowsTheGroundUnderALowTreeFillingMostOfTheFrame) {
-  const Texture tex(9);
-  const double ground = 0.4;
-  const double raised = 0.75;
-  auto onGround = [](int x) { return (x >= 80 && x < 176) || (x >= 400 && x < 496); };
-  const cv::Mat ref = tex.render(
-      kSize, [](int, int) { return 0.0; }, 1.0, 7);
-  const cv::Mat other = tex.render(
-      kSize, [&](int x, int) { return onGround(x) ? ground : ground - raised; }, 1.0, 8);
   TrackerOptions o;
   o.downscale = 1;
-  DisparityTracker tracker = makeTracker(o);
-  const DisparityMeasurement m = tracker.measure(ref, other, kOverlap, 20.0);
+  const DisparityMeasurement m = measureUnderALargeTree(0.75, o);
   ASSERT_TRUE(m.valid);
-  EXPECT_NEAR(m.residualPx, -ground, 0.05);
+  EXPECT_NEAR(m.residualPx, -0.4, 0.05);
   EXPECT_LT(m.groundTiles, m.confidentTiles / 2);
 }
 
