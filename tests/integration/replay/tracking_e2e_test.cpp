@@ -68,10 +68,12 @@ std::vector<double> trueDisparities() {
 
 // Paced, as on the aircraft: new maps are built between two frames. The
 // tracker works on the recorded timestamps (5 FPS), so its dynamics are the
-// flight's whatever the pace; the tracked runs go at half the recorded rate
-// so that a sanitizer build on a loaded machine still builds each map before
-// the next frame, and the frame a new map lands on is the flight's, not the
-// machine's. Runs whose disparity never moves go as fast as they can.
+// flight's whatever the pace; the tracked runs go at a quarter of the
+// recorded rate so that a sanitizer build on a loaded machine still measures
+// and builds each map before the next frame, and the frame a new map lands on
+// is the flight's, not the machine's (at half the rate an ASan run beside two
+// builds ended 1.4 px behind the climb). Runs whose disparity never moves go
+// as fast as they can.
 std::vector<std::string> replayArgs(const fs::path& out, std::vector<std::string> disparity,
                                     std::vector<std::string> pace) {
   const fs::path f = climbingFlight();
@@ -96,7 +98,7 @@ Replayed replay(const fs::path& out, std::vector<std::string> disparity) {
   Replayed r;
   const RunResult p = run(replayArgs(
       out, std::move(disparity),
-      tracked ? std::vector<std::string>{"--rate", "2.5"} : std::vector<std::string>{"--fast"}));
+      tracked ? std::vector<std::string>{"--rate", "1.25"} : std::vector<std::string>{"--fast"}));
   EXPECT_EQ(p.code, 0) << p.out << p.err;
   r.session = test::sessionFromOutput(p.out);
   auto rows = readIndex(r.session / "index.csv");
