@@ -233,6 +233,28 @@ Stats stats(std::vector<double> v) {
   return s;
 }
 
+// A CSV of frame,<column> after a header line (groups.csv, scenes.csv).
+Result<std::map<int, std::string>> readFrameColumn(const fs::path& path,
+                                                   const std::string& column) {
+  std::map<int, std::string> out;
+  std::ifstream in(path);
+  std::string line;
+  int lineNo = 0;
+  while (std::getline(in, line)) {
+    ++lineNo;
+    if (lineNo == 1 || line.empty()) continue;  // the header
+    const auto comma = line.find(',');
+    char* end = nullptr;
+    const long f = std::strtol(line.c_str(), &end, 10);
+    if (comma == std::string::npos || end != line.c_str() + comma || comma + 1 >= line.size()) {
+      return Status::error(path.string() + ":" + std::to_string(lineNo) + ": expected frame," +
+                           column);
+    }
+    out[static_cast<int>(f)] = line.substr(comma + 1);
+  }
+  return out;
+}
+
 // scene.yml as GroundScene::save writes it (seed, ground_plane_z_m, trees).
 Result<sim::GroundScene> readScene(const fs::path& path) {
   cv::FileStorage fs;
@@ -405,20 +427,9 @@ int main(int argc, char** argv) {
   if (!std::isfinite(startDisparity)) startDisparity = fixedDisparity;
   std::map<int, std::string> groups;
   if (const fs::path gp = data / "groups.csv"; fs::exists(gp)) {
-    std::ifstream in(gp);
-    std::string line;
-    int lineNo = 0;
-    while (std::getline(in, line)) {
-      ++lineNo;
-      if (lineNo == 1 || line.empty()) continue;  // header frame,group
-      const auto comma = line.find(',');
-      char* end = nullptr;
-      const long f = std::strtol(line.c_str(), &end, 10);
-      if (comma == std::string::npos || end != line.c_str() + comma || comma + 1 >= line.size()) {
-        return fail(gp.string() + ":" + std::to_string(lineNo) + ": expected frame,group");
-      }
-      groups[static_cast<int>(f)] = line.substr(comma + 1);
-    }
+    Result<std::map<int, std::string>> read = readFrameColumn(gp, "group");
+    if (!read) return fail(read.message());
+    groups = std::move(read).value();
   }
 
   // The scene of each frame, for the ground masks: per frame from
@@ -433,21 +444,13 @@ int main(int argc, char** argv) {
     return &sceneFiles.emplace(file, std::move(scene).value()).first->second;
   };
   if (const fs::path sp = data / "scenes.csv"; fs::exists(sp)) {
-    std::ifstream in(sp);
-    std::string line;
-    int lineNo = 0;
-    while (std::getline(in, line)) {
-      ++lineNo;
-      if (lineNo == 1 || line.empty()) continue;  // header frame,scene
-      const auto comma = line.find(',');
-      char* end = nullptr;
-      const long f = std::strtol(line.c_str(), &end, 10);
-      if (comma == std::string::npos || end != line.c_str() + comma || comma + 1 >= line.size()) {
-        return fail(sp.string() + ":" + std::to_string(lineNo) + ": expected frame,scene");
-      }
-      Result<const sim::GroundScene*> scene = sceneAt(line.substr(comma + 1));
-      if (!scene) return fail(sp.string() + ":" + std::to_string(lineNo) + ": " + scene.message());
-      frameScenes[static_cast<int>(f)] = scene.value();
+    Result<std::map<int, std::string>> read = readFrameColumn(sp, "scene");
+    if (!read) return fail(read.message());
+    for (const auto& [f, file] : read.value()) {
+      Result<const sim::GroundScene*> scene = sceneAt(file);
+      if (!scene)
+        return fail(sp.string() + ": frame " + std::to_string(f) + ": " + scene.message());
+      frameScenes[f] = scene.value();
     }
   } else if (fs::exists(data / "scene.yml")) {
     Result<const sim::GroundScene*> scene = sceneAt("scene.yml");
