@@ -336,6 +336,7 @@ Status AravisSource::startStreaming(Session& session) {
   triggersConsumed_ = triggersPublished_.load(std::memory_order_acquire);
   triggersAnswered_.store(triggersConsumed_, std::memory_order_release);
   haveLastFrameId_ = false;
+  unmatchedLogged_ = 0;
   matcher_.reset();
   clockWatch_.restart();
   arv_camera_start_acquisition(session.camera, &error);
@@ -579,7 +580,24 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
   std::uint64_t end = triggersConsumed_;
   while (end < published && sentNs(end) <= leaderRealtimeNs) ++end;
   if (end == triggersConsumed_) {
-    triggerUnmatched_.fetch_add(1, std::memory_order_relaxed);
+    // More frames than firings: the camera ran a firing twice, or sent a
+    // frame of its own. Delivered without an id (pairing falls back to time).
+    const std::uint64_t unmatched = triggerUnmatched_.fetch_add(1, std::memory_order_relaxed) + 1;
+    if (unmatchedLogged_ < kUnmatchedLogged) {
+      ++unmatchedLogged_;
+      if (published > triggersConsumed_) {
+        spdlog::warn(
+            "{}: a frame received {:.1f} ms before the next firing was sent answers none; "
+            "delivered without a trigger id ({} so far)",
+            name_, static_cast<double>(sentNs(triggersConsumed_) - leaderRealtimeNs) * 1e-6,
+            unmatched);
+      } else {
+        spdlog::warn(
+            "{}: a frame answers no firing (all {} sent were answered); delivered without a "
+            "trigger id ({} so far)",
+            name_, published, unmatched);
+      }
+    }
     return -1;
   }
   std::array<std::int64_t, kTriggerRing> offered;

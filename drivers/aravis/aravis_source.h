@@ -220,7 +220,10 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   bool haveLastFrameId_ = false;  // capture thread only
   std::uint64_t lastFrameId_ = 0;
   std::uint64_t unwrappedFrameId_ = 0;
-  TriggerMatcher matcher_;        // capture thread only
+  TriggerMatcher matcher_;  // capture thread only
+  // Frames that answered no firing, logged per stream (then only counted).
+  static constexpr int kUnmatchedLogged = 3;
+  int unmatchedLogged_ = 0;       // capture thread only
   ClockJumpDetector clockWatch_;  // capture thread only
 
   std::chrono::steady_clock::time_point lastStatsSnapshot_{};

@@ -430,13 +430,23 @@ TEST(AravisSource, ALostCameraReconnectsWhileTheOtherKeepsStreaming) {
   const auto after = rig.recorder.of(1);
   std::size_t resumed = 0;
   std::size_t answerable = 0;
+  // A frame that answers none of the firings sent (more frames than firings)
+  // is delivered with id -1, counted, and pairs by time. Seen once, in a CI
+  // run (a frame right after the reconnection; not in 50 runs here, four at a
+  // time beside two busy loops). Allowed once here, and only when counted.
+  std::size_t unattributed = 0;
   for (std::size_t i = lostFrames; i < after.size(); ++i) {
-    EXPECT_GE(after[i].info.triggerId, 0);
+    if (after[i].info.triggerId < 0) {
+      ++unattributed;
+      continue;
+    }
     if (after[i].info.triggerId > last0) continue;
     ++answerable;
     resumed += ids0.count(after[i].info.triggerId);
   }
-  EXPECT_GE(answerable + 1, after.size() - lostFrames);
+  EXPECT_LE(unattributed, 1u);
+  EXPECT_LE(unattributed, counter(lost, "trigger_unmatched"));
+  EXPECT_GE(answerable + unattributed + 1, after.size() - lostFrames);
   // A firing camera 0 missed (its 40 ms trigger poll, on a loaded machine)
   // leaves camera 1's frame of it alone: such a firing must be counted by
   // camera 0 as skipped, and there are at most one or two of them.
@@ -446,10 +456,11 @@ TEST(AravisSource, ALostCameraReconnectsWhileTheOtherKeepsStreaming) {
   const Pairing pairing = pairInArrivalOrder(rig.recorder.all(), 100'000'000);
   std::size_t setsAfter = 0;
   for (const auto& set : pairing.sets) {
+    if (set[0].triggerId < 0 || set[1].triggerId < 0) continue;  // paired by time (above)
     EXPECT_EQ(set[0].triggerId, set[1].triggerId);
     if (set[1].triggerId > after[lostFrames - 1].info.triggerId) ++setsAfter;
   }
-  EXPECT_GE(setsAfter + missed, 10u);
+  EXPECT_GE(setsAfter + missed + unattributed, 10u);
   EXPECT_GT(pairing.unmatched[0], 0u);  // camera 0's frames while camera 1 was away
 }
 
