@@ -48,6 +48,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -544,10 +545,12 @@ int main(int argc, char** argv) {
       results[method].push_back(r);
     };
 
+    // The methods run in an order rotated from pair to pair, so that none of
+    // them is always the first to meet the freshly read pair (cold caches).
+    std::vector<std::function<void()>> steps;
     // published: float-map rectification, then a separate translation.
-    {
+    steps.emplace_back([&] {
       PairResult r;
-      cv::Mat s0, s1;
       const auto t0 = Clock::now();
       cv::remap(raw0, out0, published.x[0], published.y[0], cv::INTER_LINEAR);
       cv::remap(raw1, rect1, published.x[1], published.y[1], cv::INTER_LINEAR);
@@ -560,7 +563,7 @@ int main(int argc, char** argv) {
       epeRectified(fixedFloat, fixedMaps->validOverlap, gt, row.plane, &r);
       record("published", r, out0, out1, fixedMaps->validOverlap,
              groundRectified(published.x[0], published.y[0]));
-    }
+    });
     auto fused = [&](const std::string& method, const MapSet& maps) {
       PairResult r;
       const auto t0 = Clock::now();
@@ -572,45 +575,47 @@ int main(int argc, char** argv) {
       epeRectified(fm, maps.validOverlap, gt, row.plane, &r);
       record(method, r, out0, out1, maps.validOverlap, groundRectified(fm.x[0], fm.y[0]));
     };
-    fused("fixed", *fixedMaps);
-    if (kernel != "opencv") fused("fixed-opencv", *fixedOpenCvMaps);
+    steps.emplace_back([&] { fused("fixed", *fixedMaps); });
+    if (kernel != "opencv") steps.emplace_back([&] { fused("fixed-opencv", *fixedOpenCvMaps); });
     const double altD = aligner->disparityForAltitude(row.altitudeM);
     if (!altitudeMaps || std::abs(altitudeMaps->disparityPx - altD) > 1e-6) {
       altitudeMaps = buildMaps(altD);
     }
-    fused("altitude", *altitudeMaps);
-    if (independentPairs) {
-      // Acquisition on this pair alone: measure at the start disparity,
-      // rebuild at the estimate, measure again, until it moves < 0.05 px.
-      trackedMaps = buildMaps(startDisparity);
-      for (int pass = 0; pass < 5; ++pass) {
-        trackedMaps->maps[0].apply(raw0, out0);
-        trackedMaps->maps[1].apply(raw1, out1);
+    steps.emplace_back([&] { fused("altitude", *altitudeMaps); });
+    steps.emplace_back([&] {
+      if (independentPairs) {
+        // Acquisition on this pair alone: measure at the start disparity,
+        // rebuild at the estimate, measure again, until it moves < 0.05 px.
+        trackedMaps = buildMaps(startDisparity);
+        for (int pass = 0; pass < 5; ++pass) {
+          trackedMaps->maps[0].apply(raw0, out0);
+          trackedMaps->maps[1].apply(raw1, out1);
+          const auto t0 = Clock::now();
+          const DisparityMeasurement m =
+              tracker->measure(out0, out1, trackedMaps->validOverlap, trackedMaps->disparityPx);
+          trackerMs += msSince(t0);
+          ++trackerRuns;
+          if (!m.valid || std::abs(m.residualPx) < 0.05) break;
+          trackedMaps = buildMaps(m.disparityPx);  // off the timed path
+          ++rebuilds;
+        }
+      }
+      fused("tracked", *trackedMaps);
+      if (!independentPairs) {
+        // The tracker sees the tracked method's aligned pair (out0/out1 hold it).
         const auto t0 = Clock::now();
-        const DisparityMeasurement m =
-            tracker->measure(out0, out1, trackedMaps->validOverlap, trackedMaps->disparityPx);
+        const DisparityTracker::Update u = tracker->update(
+            out0, out1, trackedMaps->validOverlap, trackedMaps->disparityPx, row.timestampNs);
         trackerMs += msSince(t0);
         ++trackerRuns;
-        if (!m.valid || std::abs(m.residualPx) < 0.05) break;
-        trackedMaps = buildMaps(m.disparityPx);  // off the timed path
-        ++rebuilds;
+        if (u.changed) {
+          trackedMaps = buildMaps(u.newDisparityPx);  // off the timed path
+          ++rebuilds;
+        }
       }
-    }
-    fused("tracked", *trackedMaps);
-    if (!independentPairs) {
-      // The tracker sees the tracked method's aligned pair (out0/out1 hold it).
-      const auto t0 = Clock::now();
-      const DisparityTracker::Update u = tracker->update(out0, out1, trackedMaps->validOverlap,
-                                                         trackedMaps->disparityPx, row.timestampNs);
-      trackerMs += msSince(t0);
-      ++trackerRuns;
-      if (u.changed) {
-        trackedMaps = buildMaps(u.newDisparityPx);  // off the timed path
-        ++rebuilds;
-      }
-    }
+    });
     // lk: corners + pyramidal Lucas-Kanade + RANSAC homography + warp.
-    {
+    steps.emplace_back([&] {
       PairResult r;
       const auto t0 = Clock::now();
       std::vector<cv::Point2f> p0, p1;
@@ -635,39 +640,43 @@ int main(int argc, char** argv) {
       const cv::Rect ov = warpedOverlap(H, size);
       epeHomography(H, ov, gt, row.plane, &r);
       record("lk", r, raw0, out1, ov, ground0);
-    }
-    if (!skipEcc) {
-      PairResult r;
-      const auto t0 = Clock::now();
-      std::vector<cv::Mat> pyr0, pyr1;
-      cv::buildPyramid(raw0, pyr0, eccLevels - 1);
-      cv::buildPyramid(raw1, pyr1, eccLevels - 1);
-      cv::Mat H = cv::Mat::eye(3, 3, CV_32F);
-      const cv::Matx33f up(1, 1, 2, 1, 1, 2, 0.5f, 0.5f, 1);  // scale of H between levels
-      bool ok = true;
-      for (int l = eccLevels - 1; l >= 0; --l) {
-        try {
-          cv::findTransformECC(
-              pyr0[static_cast<std::size_t>(l)], pyr1[static_cast<std::size_t>(l)], H,
-              cv::MOTION_HOMOGRAPHY,
-              cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 50, 1e-5),
-              cv::noArray(), 5);
-        } catch (const cv::Exception&) {
-          ok = false;
-          break;
+    });
+    if (!skipEcc)
+      steps.emplace_back([&] {
+        PairResult r;
+        const auto t0 = Clock::now();
+        std::vector<cv::Mat> pyr0, pyr1;
+        cv::buildPyramid(raw0, pyr0, eccLevels - 1);
+        cv::buildPyramid(raw1, pyr1, eccLevels - 1);
+        cv::Mat H = cv::Mat::eye(3, 3, CV_32F);
+        const cv::Matx33f up(1, 1, 2, 1, 1, 2, 0.5f, 0.5f, 1);  // scale of H between levels
+        bool ok = true;
+        for (int l = eccLevels - 1; l >= 0; --l) {
+          try {
+            cv::findTransformECC(
+                pyr0[static_cast<std::size_t>(l)], pyr1[static_cast<std::size_t>(l)], H,
+                cv::MOTION_HOMOGRAPHY,
+                cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 50, 1e-5),
+                cv::noArray(), 5);
+          } catch (const cv::Exception&) {
+            ok = false;
+            break;
+          }
+          if (l > 0) H = H.mul(cv::Mat(up));
         }
-        if (l > 0) H = H.mul(cv::Mat(up));
-      }
-      // ECC's H maps the reference's pixels into the other image.
-      cv::warpPerspective(raw1, out1, H, size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
-      r.timeMs = msSince(t0);
-      r.ok = ok;
-      cv::Mat Hd;
-      H.convertTo(Hd, CV_64F);
-      const cv::Mat fwd = Hd.inv();  // out(p) = raw1(Hd p): raw1 -> out is Hd^-1
-      const cv::Rect ov = warpedOverlap(fwd, size);
-      epeHomography(fwd, ov, gt, row.plane, &r);
-      record("ecc", r, raw0, out1, ov, ground0);
+        // ECC's H maps the reference's pixels into the other image.
+        cv::warpPerspective(raw1, out1, H, size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+        r.timeMs = msSince(t0);
+        r.ok = ok;
+        cv::Mat Hd;
+        H.convertTo(Hd, CV_64F);
+        const cv::Mat fwd = Hd.inv();  // out(p) = raw1(Hd p): raw1 -> out is Hd^-1
+        const cv::Rect ov = warpedOverlap(fwd, size);
+        epeHomography(fwd, ov, gt, row.plane, &r);
+        record("ecc", r, raw0, out1, ov, ground0);
+      });
+    for (std::size_t i = 0; i < steps.size(); ++i) {
+      steps[(static_cast<std::size_t>(row.frame) + i) % steps.size()]();
     }
     std::printf("\rframe %d/%zu", row.frame + 1, truth->size());
     std::fflush(stdout);
