@@ -209,8 +209,9 @@ TEST(TrackingConfig, ErrorsNameTheTrackerAndQualityKeys) {
   expectConfigRefused("disparity: {mode: guess}\n", "fixed, altitude, auto");
 }
 
-// At half the recorded rate, as the tracked runs above: the first map
-// rebuild has 400 ms per set to land before the flight ends.
+// At half the recorded rate (the tracked runs above go at a quarter): this
+// test asks only that a map rebuild lands before the flight ends, with
+// 400 ms per set to do it in.
 TEST(TrackingConfig, AutoModeFromAConfigFileTracks) {
   TempDir out("alignd-track");
   TempDir work("alignd-track-cfg");
