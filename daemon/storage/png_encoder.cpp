@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <bit>
+#include <cstddef>
+#include <cstdlib>
 #include <cstring>
 #include <new>
 
@@ -30,11 +32,20 @@ void onPngWrite(png_structp png, png_bytep bytes, std::size_t n) {
 
 void onPngFlush(png_structp) {}
 
+png_voidp onPngMalloc(png_structp png, png_alloc_size_t n) {
+  return static_cast<PngEncoder*>(png_get_mem_ptr(png))->allocate(n);
+}
+
+void onPngFree(png_structp png, png_voidp p) {
+  static_cast<PngEncoder*>(png_get_mem_ptr(png))->release(p);
+}
+
 // Encodes `image` into `self`'s buffer. A libpng error longjmps back into this
 // frame, so it holds only trivially destructible locals (no C++ object may be
 // skipped over), and none is modified between setjmp() and a longjmp.
 bool writePng(PngEncoder* self, const cv::Mat& image, int level) {
-  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, self, onPngError, onPngWarning);
+  png_structp png = png_create_write_struct_2(PNG_LIBPNG_VER_STRING, self, onPngError, onPngWarning,
+                                              self, onPngMalloc, onPngFree);
   if (png == nullptr) {
     self->setError("libpng: cannot create the write state (out of memory)");
     return false;
@@ -101,7 +112,25 @@ bool PngEncoder::encode(const cv::Mat& image, int level) {
       return false;
     }
   }
-  if (!writePng(this, image, level)) {
+  // The arena: as large as the largest image so far needed (one allocation
+  // when that grows), emptied for this image.
+  if (wanted_ > arenaBytes_) {
+    const std::size_t bytes = (wanted_ + wanted_ / 8 + kAlign - 1) / kAlign * kAlign;
+    try {
+      arena_.reset();
+      arenaBytes_ = 0;
+      arena_ = std::make_unique<std::max_align_t[]>(bytes / kAlign);
+      arenaBytes_ = bytes;
+    } catch (const std::bad_alloc&) {
+      // libpng's state then comes from malloc() alone.
+    }
+  }
+  used_ = 0;
+  demand_ = 0;
+  spills_ = 0;
+  const bool written = writePng(this, image, level);
+  wanted_ = std::max(wanted_, demand_);
+  if (!written) {
     if (error_.empty()) error_ = "libpng: unknown error";
     size_ = 0;
     return false;
@@ -120,6 +149,26 @@ void PngEncoder::append(const std::uint8_t* bytes, std::size_t n, bool* failed) 
   }
   std::memcpy(buffer_.data() + size_, bytes, n);
   size_ += n;
+}
+
+void* PngEncoder::allocate(std::size_t n) {
+  const std::size_t rounded = (std::max<std::size_t>(n, 1) + kAlign - 1) / kAlign * kAlign;
+  demand_ += rounded;
+  if (arena_ != nullptr && rounded <= arenaBytes_ - used_) {
+    void* p = reinterpret_cast<std::byte*>(arena_.get()) + used_;
+    used_ += rounded;
+    return p;
+  }
+  ++spills_;
+  return std::malloc(n);
+}
+
+void PngEncoder::release(void* p) {
+  // Arena blocks go with the arena's next reset; others back to malloc.
+  const auto b = reinterpret_cast<std::uintptr_t>(p);
+  const auto a = reinterpret_cast<std::uintptr_t>(arena_.get());
+  if (arena_ != nullptr && b >= a && b - a < arenaBytes_) return;
+  std::free(p);
 }
 
 void PngEncoder::setError(const char* message) {

@@ -2,6 +2,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -9,9 +10,12 @@
 
 namespace alignd {
 
-// Encodes images as PNG through libpng, into a buffer kept across calls: after
-// the first image of a size nothing is allocated here (libpng and zlib allocate
-// their own state per image, as they must).
+// Encodes images as PNG through libpng, into a buffer kept across calls. libpng
+// and zlib take their state (the write and info structs, row buffers, the
+// deflate window and hash chains) from a bump arena kept across images too,
+// released whole when the image is done: after the first image of a size and
+// level nothing is allocated per image. A request beyond the arena is served
+// by malloc() and makes the next image's arena large enough.
 //
 // Accepts 8-bit and 16-bit mono (PNG grey; 16-bit samples are written
 // big-endian, as PNG requires, by libpng's byte swap on its own row copy: the
@@ -35,8 +39,25 @@ class PngEncoder {
   // libpng's callbacks (C linkage contexts): append to the buffer, record an error.
   void append(const std::uint8_t* bytes, std::size_t n, bool* failed);
   void setError(const char* message);
+  // libpng's memory callbacks: from the arena, else malloc(); nullptr when out of memory.
+  void* allocate(std::size_t n);
+  void release(void* p);
+
+  // Bytes libpng and zlib took for the last image, and how many of their
+  // requests the arena could not serve (tests).
+  std::size_t lastImageBytes() const { return demand_; }
+  std::size_t lastImageSpills() const { return spills_; }
 
  private:
+  static constexpr std::size_t kAlign = alignof(std::max_align_t);
+
+  std::unique_ptr<std::max_align_t[]> arena_;
+  std::size_t arenaBytes_ = 0;
+  std::size_t used_ = 0;    // of the arena, this image
+  std::size_t demand_ = 0;  // requested this image (arena and malloc)
+  std::size_t spills_ = 0;  // requests served by malloc this image
+  std::size_t wanted_ = 0;  // the largest demand of an image so far
+
   std::vector<std::uint8_t> buffer_;
   std::size_t size_ = 0;
   std::string error_;

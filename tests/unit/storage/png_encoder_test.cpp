@@ -1,8 +1,9 @@
 // PNG through libpng (PngEncoder): what it writes decodes with OpenCV's own
 // decoder bit for bit (8 and 16 bit mono, BGR), strided images, every level;
-// the 16-bit samples are big-endian in the file; a libpng error is reported
-// and leaves the encoder usable; the session writer turns one into a write
-// error that leaves no file behind.
+// the 16-bit samples are big-endian in the file; libpng's and zlib's state
+// comes from the encoder's arena from the second image of a size on; a
+// libpng error is reported and leaves the encoder usable; the session writer
+// turns one into a write error that leaves no file behind.
 
 #include "daemon/storage/png_encoder.h"
 
@@ -135,6 +136,28 @@ TEST(PngEncoder, UnsupportedImagesAndLevelsAreRefusedWithAReason) {
 
 // libpng refuses (png_error -> longjmp) an image wider than its user limit of
 // 1,000,000 pixels: the error comes back as a message and the encoder works on.
+TEST(PngEncoder, LibpngStateComesFromTheArenaFromTheSecondImageOfASizeOn) {
+  PngEncoder enc;
+  for (const int level : {1, 6}) {
+    for (const cv::Size size : {cv::Size(320, 256), cv::Size(640, 512)}) {
+      for (int image = 0; image < 3; ++image) {
+        const cv::Mat img = noise(size, CV_8UC1, image);
+        ASSERT_TRUE(enc.encode(img, level)) << enc.error();
+        EXPECT_EQ(cv::norm(decode(enc), img, cv::NORM_INF), 0.0);
+        // zlib's deflate state alone is over 256 KiB at the default memLevel.
+        EXPECT_GT(enc.lastImageBytes(), 256u * 1024u);
+        const bool first = level == 1 && size == cv::Size(320, 256) && image == 0;
+        if (first) {
+          EXPECT_GT(enc.lastImageSpills(), 0u) << "no arena before the first image";
+        } else if (image > 0) {
+          EXPECT_EQ(enc.lastImageSpills(), 0u) << size << " level " << level << " image " << image
+                                               << ": " << enc.lastImageBytes() << " bytes";
+        }
+      }
+    }
+  }
+}
+
 TEST(PngEncoder, ALibpngErrorIsReportedAndTheEncoderStaysUsable) {
   const cv::Mat wide(1, 1'000'001, CV_8UC1, cv::Scalar(7));
   PngEncoder enc;
