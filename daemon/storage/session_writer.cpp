@@ -3,8 +3,9 @@
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <sys/statvfs.h>
-#include <tiffio.h>
 #include <unistd.h>
+#include <zlib.h>
+#include <zstd.h>
 
 #include <algorithm>
 #include <array>
@@ -139,78 +140,24 @@ int writeAll(int fd, const void* data, std::size_t size) {
   return 0;
 }
 
-// A growing in-memory file for libtiff's client I/O: libtiff seeks back to patch
-// offsets, so it needs a seekable target. The buffer is kept across frames; it
-// grows only when a larger image comes.
-struct TiffMemory {
-  std::vector<std::uint8_t>* buffer = nullptr;
-  std::size_t size = 0;  // bytes of the file so far
-  std::size_t pos = 0;
-};
+// One-strip baseline TIFF in the host's byte order, written without libtiff
+// (which allocates about 13 blocks per file: TIFFClientOpen, its directory,
+// its codecs' state): the header, one directory, the strip right after it
+// (at tiffStripOffset()). The same tags as libtiff writes for such an image,
+// plus Predictor when compressed.
+constexpr std::uint16_t kTiffCompressionNone = 1;
+constexpr std::uint16_t kTiffCompressionAdobeDeflate = 8;
+constexpr std::uint16_t kTiffCompressionZstd = 50000;
+constexpr std::uint16_t kTiffPredictorHorizontal = 2;
 
-tmsize_t tiffRead(thandle_t h, void* dst, tmsize_t n) {
-  auto* m = static_cast<TiffMemory*>(h);
-  const std::size_t avail = m->pos < m->size ? m->size - m->pos : 0;
-  const std::size_t k = std::min(avail, static_cast<std::size_t>(n));
-  std::memcpy(dst, m->buffer->data() + m->pos, k);
-  m->pos += k;
-  return static_cast<tmsize_t>(k);
+std::size_t tiffStripOffset(bool predictor) {
+  return 8 + 2 + (predictor ? 11 : 10) * 12 + 4;
 }
 
-tmsize_t tiffWrite(thandle_t h, void* src, tmsize_t n) {
-  auto* m = static_cast<TiffMemory*>(h);
-  const std::size_t end = m->pos + static_cast<std::size_t>(n);
-  if (end > m->buffer->size()) m->buffer->resize(end + end / 4);
-  std::memcpy(m->buffer->data() + m->pos, src, static_cast<std::size_t>(n));
-  m->pos = end;
-  m->size = std::max(m->size, end);
-  return n;
-}
-
-toff_t tiffSeek(thandle_t h, toff_t off, int whence) {
-  auto* m = static_cast<TiffMemory*>(h);
-  std::size_t base = 0;
-  if (whence == SEEK_CUR) base = m->pos;
-  if (whence == SEEK_END) base = m->size;
-  const std::size_t target = base + static_cast<std::size_t>(off);
-  if (target > m->buffer->size()) m->buffer->resize(target);
-  if (target > m->size) {
-    std::memset(m->buffer->data() + m->size, 0, target - m->size);
-    m->size = target;
-  }
-  m->pos = target;
-  return static_cast<toff_t>(target);
-}
-
-int tiffClose(thandle_t) {
-  return 0;
-}
-toff_t tiffSize(thandle_t h) {
-  return static_cast<toff_t>(static_cast<TiffMemory*>(h)->size);
-}
-int tiffMap(thandle_t, void**, toff_t*) {
-  return 0;
-}
-void tiffUnmap(thandle_t, void*, toff_t) {}
-
-// Encodes a mono 8/16-bit image as a one-strip baseline TIFF into `buffer`
-// (compressed with `codec` at `level`, with horizontal differencing); returns
-// its size, 0 on failure. libtiff's predictor alters the data it is given, so a
-// compressed image goes through `staging`: the borrowed frame stays untouched.
-// An uncompressed one-strip baseline TIFF in the host's byte order, written
-// without libtiff: libtiff allocates about 13 blocks per file (TIFFClientOpen,
-// its directory), and the frame path allocates nothing. The same tags as
-// libtiff writes for it.
-std::size_t encodeTiffUncompressed(const cv::Mat& image, std::vector<std::uint8_t>& buffer) {
+void writeTiffDirectory(std::uint8_t* p, const cv::Mat& image, std::uint16_t compression,
+                        bool predictor, std::uint32_t stripBytes) {
   constexpr std::uint16_t kShort = 3;
   constexpr std::uint16_t kLong = 4;
-  constexpr int kEntries = 10;
-  constexpr std::size_t kDataOffset = 8 + 2 + kEntries * 12 + 4;
-  const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
-  const std::size_t dataBytes = rowBytes * static_cast<std::size_t>(image.rows);
-  if (dataBytes > 0xFFFFFFFFu - kDataOffset) return 0;
-  if (buffer.size() < kDataOffset + dataBytes) buffer.resize(kDataOffset + dataBytes);
-  std::uint8_t* p = buffer.data();
   auto put16 = [&](std::uint16_t v) {
     std::memcpy(p, &v, 2);
     p += 2;
@@ -235,71 +182,135 @@ std::size_t encodeTiffUncompressed(const cv::Mat& image, std::vector<std::uint8_
   *p++ = little ? 'I' : 'M';
   put16(42);
   put32(8);
-  put16(kEntries);
+  put16(predictor ? 11 : 10);
   const auto rows = static_cast<std::uint32_t>(image.rows);
-  entry(256, kLong, static_cast<std::uint32_t>(image.cols));   // ImageWidth
-  entry(257, kLong, rows);                                     // ImageLength
-  entry(258, kShort, image.depth() == CV_16U ? 16 : 8);        // BitsPerSample
-  entry(259, kShort, 1);                                       // Compression: none
-  entry(262, kShort, 1);                                       // Photometric: min is black
-  entry(273, kLong, static_cast<std::uint32_t>(kDataOffset));  // StripOffsets
-  entry(277, kShort, 1);                                       // SamplesPerPixel
-  entry(278, kLong, rows);                                     // RowsPerStrip
-  entry(279, kLong, static_cast<std::uint32_t>(dataBytes));    // StripByteCounts
-  entry(284, kShort, 1);                                       // PlanarConfig: contiguous
-  put32(0);                                                    // no next directory
-  for (int y = 0; y < image.rows; ++y, p += rowBytes) std::memcpy(p, image.ptr(y), rowBytes);
-  return kDataOffset + dataBytes;
+  const auto offset = static_cast<std::uint32_t>(tiffStripOffset(predictor));
+  entry(256, kLong, static_cast<std::uint32_t>(image.cols));    // ImageWidth
+  entry(257, kLong, rows);                                      // ImageLength
+  entry(258, kShort, image.depth() == CV_16U ? 16 : 8);         // BitsPerSample
+  entry(259, kShort, compression);                              // Compression
+  entry(262, kShort, 1);                                        // Photometric: min is black
+  entry(273, kLong, offset);                                    // StripOffsets
+  entry(277, kShort, 1);                                        // SamplesPerPixel
+  entry(278, kLong, rows);                                      // RowsPerStrip
+  entry(279, kLong, stripBytes);                                // StripByteCounts
+  entry(284, kShort, 1);                                        // PlanarConfig: contiguous
+  if (predictor) entry(317, kShort, kTiffPredictorHorizontal);  // Predictor
+  put32(0);                                                     // no next directory
 }
 
-std::size_t encodeTiff(const cv::Mat& image, TiffCodec codec, int level,
-                       std::vector<std::uint8_t>& buffer, std::vector<std::uint8_t>& staging) {
-  if (codec == TiffCodec::kNone) return encodeTiffUncompressed(image, buffer);
-  const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
-  const std::size_t dataBytes = rowBytes * static_cast<std::size_t>(image.rows);
-  std::uint8_t* data = const_cast<std::uint8_t*>(image.ptr<std::uint8_t>(0));
-  if (codec != TiffCodec::kNone || !image.isContinuous()) {
-    if (staging.size() < dataBytes) staging.resize(dataBytes);
-    for (int y = 0; y < image.rows; ++y) {
-      std::memcpy(staging.data() + rowBytes * static_cast<std::size_t>(y), image.ptr(y), rowBytes);
-    }
-    data = staging.data();
-  }
-  TiffMemory mem{&buffer, 0, 0};
-  // "m": no memory mapping (we have no file to map).
-  TIFF* tif = TIFFClientOpen("frame", "wm", &mem, tiffRead, tiffWrite, tiffSeek, tiffClose,
-                             tiffSize, tiffMap, tiffUnmap);
-  if (tif == nullptr) return 0;
-  const int bits = image.depth() == CV_16U ? 16 : 8;
-  TIFFSetField(tif, TIFFTAG_IMAGEWIDTH, static_cast<std::uint32_t>(image.cols));
-  TIFFSetField(tif, TIFFTAG_IMAGELENGTH, static_cast<std::uint32_t>(image.rows));
-  TIFFSetField(tif, TIFFTAG_BITSPERSAMPLE, bits);
-  TIFFSetField(tif, TIFFTAG_SAMPLESPERPIXEL, 1);
-  TIFFSetField(tif, TIFFTAG_PHOTOMETRIC, PHOTOMETRIC_MINISBLACK);
-  TIFFSetField(tif, TIFFTAG_PLANARCONFIG, PLANARCONFIG_CONTIG);
-  TIFFSetField(tif, TIFFTAG_ROWSPERSTRIP, static_cast<std::uint32_t>(image.rows));
-  bool ok = true;
-  switch (codec) {
-    case TiffCodec::kNone:
-      ok = TIFFSetField(tif, TIFFTAG_COMPRESSION, COMPRESSION_NONE) == 1;
-      break;
-    case TiffCodec::kDeflate:
-      ok = TIFFSetField(tif, TIFFTAG_COMPRESSION, COMPRESSION_ADOBE_DEFLATE) == 1 &&
-           TIFFSetField(tif, TIFFTAG_ZIPQUALITY, level) == 1;
-      break;
-    case TiffCodec::kZstd:
-      ok = TIFFSetField(tif, TIFFTAG_COMPRESSION, COMPRESSION_ZSTD) == 1 &&
-           TIFFSetField(tif, TIFFTAG_ZSTD_LEVEL, level) == 1;
-      break;
-  }
-  if (ok && codec != TiffCodec::kNone) {
-    ok = TIFFSetField(tif, TIFFTAG_PREDICTOR, PREDICTOR_HORIZONTAL) == 1;
-  }
-  ok = ok && TIFFWriteEncodedStrip(tif, 0, data, static_cast<tmsize_t>(dataBytes)) >= 0;
-  ok = ok && TIFFFlush(tif) == 1;
-  TIFFClose(tif);
-  return ok ? mem.size : 0;
+// Horizontal differencing (TIFF Predictor 2) of one row of `n` samples.
+template <typename T>
+void differenceRow(const T* in, T* out, int n) {
+  if (n <= 0) return;
+  out[0] = in[0];
+  for (int x = 1; x < n; ++x) out[x] = static_cast<T>(in[x] - in[x - 1]);
 }
+
+// Mono 8/16-bit frames as TIFF: uncompressed, or one strip with horizontal
+// differencing compressed through zlib (Adobe Deflate) or libzstd, whose
+// state (a z_stream, a ZSTD_CCtx) is made for the first image and reset for
+// the next: after the first image of a size nothing is allocated per image.
+// The borrowed frame is never modified (the predictor writes to staging).
+class TiffEncoder {
+ public:
+  TiffEncoder() = default;
+  TiffEncoder(const TiffEncoder&) = delete;
+  TiffEncoder& operator=(const TiffEncoder&) = delete;
+  ~TiffEncoder() {
+    if (zlibReady_) deflateEnd(&zlib_);
+    ZSTD_freeCCtx(zstd_);
+  }
+
+  // The file's size in buffer(), 0 on failure (error() says why).
+  std::size_t encode(const cv::Mat& image, TiffCodec codec, int level) {
+    error_ = nullptr;
+    const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
+    const std::size_t dataBytes = rowBytes * static_cast<std::size_t>(image.rows);
+    const bool compressed = codec != TiffCodec::kNone;
+    const std::size_t offset = tiffStripOffset(compressed);
+    std::size_t bound = dataBytes;
+    if (codec == TiffCodec::kZstd) bound = ZSTD_compressBound(dataBytes);
+    if (codec == TiffCodec::kDeflate) {
+      if (!readyZlib(level)) return 0;
+      bound = deflateBound(&zlib_, static_cast<uLong>(dataBytes));
+    }
+    if (bound > 0xFFFFFFFFu - offset) return fail("image too large for a TIFF strip");
+    if (buffer_.size() < offset + bound) buffer_.resize(offset + bound);
+    std::uint8_t* strip = buffer_.data() + offset;
+    if (!compressed) {
+      for (int y = 0; y < image.rows; ++y) {
+        std::memcpy(strip + rowBytes * static_cast<std::size_t>(y), image.ptr(y), rowBytes);
+      }
+      writeTiffDirectory(buffer_.data(), image, kTiffCompressionNone, false,
+                         static_cast<std::uint32_t>(dataBytes));
+      return offset + dataBytes;
+    }
+    if (staging_.size() < dataBytes) staging_.resize(dataBytes);
+    for (int y = 0; y < image.rows; ++y) {
+      std::uint8_t* out = staging_.data() + rowBytes * static_cast<std::size_t>(y);
+      if (image.depth() == CV_16U) {
+        differenceRow(image.ptr<std::uint16_t>(y), reinterpret_cast<std::uint16_t*>(out),
+                      image.cols);
+      } else {
+        differenceRow(image.ptr<std::uint8_t>(y), out, image.cols);
+      }
+    }
+    std::size_t stripBytes = 0;
+    if (codec == TiffCodec::kZstd) {
+      if (zstd_ == nullptr) zstd_ = ZSTD_createCCtx();
+      if (zstd_ == nullptr) return fail("zstd: cannot create a compression context");
+      stripBytes = ZSTD_compressCCtx(zstd_, strip, bound, staging_.data(), dataBytes, level);
+      if (ZSTD_isError(stripBytes) != 0U) return fail(ZSTD_getErrorName(stripBytes));
+    } else {
+      if (deflateReset(&zlib_) != Z_OK) return fail("zlib: deflateReset failed");
+      zlib_.next_in = staging_.data();
+      zlib_.avail_in = static_cast<uInt>(dataBytes);
+      zlib_.next_out = strip;
+      zlib_.avail_out = static_cast<uInt>(bound);
+      if (deflate(&zlib_, Z_FINISH) != Z_STREAM_END) return fail("zlib: deflate did not finish");
+      stripBytes = bound - zlib_.avail_out;
+    }
+    writeTiffDirectory(
+        buffer_.data(), image,
+        codec == TiffCodec::kZstd ? kTiffCompressionZstd : kTiffCompressionAdobeDeflate, true,
+        static_cast<std::uint32_t>(stripBytes));
+    return offset + stripBytes;
+  }
+
+  const std::uint8_t* data() const { return buffer_.data(); }
+  const char* error() const { return error_ != nullptr ? error_ : "unknown"; }
+
+ private:
+  std::size_t fail(const char* why) {
+    error_ = why;
+    return 0;
+  }
+
+  bool readyZlib(int level) {
+    if (zlibReady_ && zlibLevel_ == level) return true;
+    if (zlibReady_) {
+      deflateEnd(&zlib_);
+      zlibReady_ = false;
+    }
+    zlib_ = z_stream{};
+    if (deflateInit(&zlib_, level) != Z_OK) {
+      fail("zlib: deflateInit failed");
+      return false;
+    }
+    zlibReady_ = true;
+    zlibLevel_ = level;
+    return true;
+  }
+
+  std::vector<std::uint8_t> buffer_;
+  std::vector<std::uint8_t> staging_;
+  z_stream zlib_{};
+  bool zlibReady_ = false;
+  int zlibLevel_ = -1;
+  ZSTD_CCtx* zstd_ = nullptr;
+  const char* error_ = nullptr;
+};
 
 std::string utcStamp() {
   const std::time_t now = std::time(nullptr);
@@ -395,8 +406,8 @@ struct SessionWriter::Impl {
 
   std::int64_t lastCommitNs = 0;  // kIndex: the last syncfs()
 
-  std::vector<std::uint8_t> staging;  // 16-bit PGM byte swap, TIFF predictor, strides
-  std::vector<std::uint8_t> tiffBuffer;
+  std::vector<std::uint8_t> staging;  // 16-bit PGM byte swap, strides
+  TiffEncoder tiff;
   PngEncoder png;         // frames
   PngEncoder previewPng;  // previews
   std::vector<char> row;
@@ -518,13 +529,12 @@ struct SessionWriter::Impl {
         break;
       }
       case ImageFormat::kTiff: {
-        const std::size_t n =
-            encodeTiff(img, options.tiffCodec, options.tiffLevel, tiffBuffer, staging);
+        const std::size_t n = tiff.encode(img, options.tiffCodec, options.tiffLevel);
         if (n == 0) {
           *encodeFailed = true;
           return EIO;
         }
-        parts[0] = tiffBuffer.data();
+        parts[0] = tiff.data();
         sizes[0] = n;
         nParts = 1;
         break;
@@ -561,13 +571,6 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
       return Status::error("storage: tiff_level must be 1.." + std::to_string(maxLevel) + " for " +
                            toString(options.tiffCodec) + ", not " +
                            std::to_string(options.tiffLevel));
-    }
-    const uint16_t scheme = options.tiffCodec == TiffCodec::kDeflate
-                                ? static_cast<uint16_t>(COMPRESSION_ADOBE_DEFLATE)
-                                : static_cast<uint16_t>(COMPRESSION_ZSTD);
-    if (TIFFIsCODECConfigured(scheme) != 1) {
-      return Status::error(std::string("storage: tiff_compression '") +
-                           toString(options.tiffCodec) + "': this libtiff is built without it");
     }
   }
   if (options.previewEvery < 0) {
@@ -874,7 +877,7 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
           return fail(set, err,
                       f == ImageFormat::kPng
                           ? "cannot encode PNG " + where() + " (" + im.png.error() + ")"
-                          : "cannot encode TIFF " + where());
+                          : "cannot encode TIFF " + where() + " (" + im.tiff.error() + ")");
         }
         return fail(set, err, "cannot write " + where());
       }

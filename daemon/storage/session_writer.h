@@ -18,8 +18,9 @@ enum class ImageFormat : std::uint8_t { kPgm, kTiff, kPng };
 const char* toString(ImageFormat format);
 Result<ImageFormat> parseImageFormat(const std::string& text);  // "pgm" | "tiff" | "png"
 
-// Compression inside a TIFF frame file (all lossless; libtiff's codecs, with the
-// horizontal-differencing predictor when compressed).
+// Compression inside a TIFF frame file (all lossless: Adobe Deflate through
+// zlib, zstd through libzstd, with the horizontal-differencing predictor when
+// compressed; files libtiff reads).
 enum class TiffCodec : std::uint8_t { kNone, kDeflate, kZstd };
 const char* toString(TiffCodec codec);
 Result<TiffCodec> parseTiffCodec(const std::string& text);  // "none" | "deflate" | "zstd"

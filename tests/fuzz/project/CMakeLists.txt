@@ -15,12 +15,12 @@ get_filename_component(ALIGND_ROOT "${CMAKE_CURRENT_SOURCE_DIR}/../../.." ABSOLU
 find_package(OpenCV REQUIRED COMPONENTS core imgproc calib3d)
 find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json REQUIRED)
-find_package(TIFF REQUIRED)
 find_package(PNG REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 
 # -O1 and line tables only (what ASan's and libFuzzer's stack traces print):
 # the build is part of the test suite, so it compiles no more than the
@@ -50,8 +50,8 @@ add_library(fuzz_storage STATIC ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
                                 ${ALIGND_ROOT}/daemon/storage/png_encoder.cpp)
 target_include_directories(fuzz_storage PUBLIC ${ALIGND_ROOT})
 target_compile_options(fuzz_storage PRIVATE ${FUZZ_FLAGS} -O0)
-target_link_libraries(fuzz_storage PUBLIC opencv_core opencv_imgproc TIFF::TIFF PNG::PNG
-                                          ZLIB::ZLIB spdlog::spdlog fuzz_core)
+target_link_libraries(fuzz_storage PUBLIC opencv_core opencv_imgproc PNG::PNG ZLIB::ZLIB
+                                          PkgConfig::ZSTD spdlog::spdlog fuzz_core)
 
 function(alignd_fuzzer name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})

@@ -6,7 +6,7 @@
 // replaces the global allocation functions: every operator new/new[] (plain,
 // aligned, nothrow) and the C allocator (malloc, calloc, realloc,
 // posix_memalign, aligned_alloc, memalign, valloc, pvalloc), so that OpenCV's
-// cv::fastMalloc and C libraries (libtiff) are counted as well as C++ code.
+// cv::fastMalloc and C libraries (zlib, libzstd, libpng) are counted as well as C++ code.
 //
 // Which threads count: every thread except the test's own (control) thread,
 // which is marked exempt with a thread_local flag. The stage threads are made
@@ -420,7 +420,8 @@ std::string nameOf(const ::testing::TestParamInfo<Param>& p) {
 }
 
 // The frame path as the daemon runs it: replay (PGM), pairing, the fast
-// remap, writing PGM, uncompressed TIFF or PNG (libpng and zlib on the
+// remap, writing PGM, TIFF (uncompressed, deflate, zstd: written without
+// libtiff, the codecs' state reset per image) or PNG (libpng and zlib on the
 // encoder's arena), with raw frames, with the per-set SSIM (the default), and
 // with disparity tracking (`disparity: auto`: PipelineOptions::trackDisparity,
 // the tracker measuring every tracker.every_n_frames-th set on the quality
@@ -429,22 +430,17 @@ INSTANTIATE_TEST_SUITE_P(
     Writers, FramePathAllocation,
     ::testing::Values(Param{ImageFormat::kPgm, TiffCodec::kNone, false, false, "pgm"},
                       Param{ImageFormat::kTiff, TiffCodec::kNone, false, false, "tiff"},
+                      Param{ImageFormat::kTiff, TiffCodec::kZstd, false, false, "tiff_zstd"},
+                      Param{ImageFormat::kTiff, TiffCodec::kDeflate, false, false, "tiff_deflate"},
                       Param{ImageFormat::kPng, TiffCodec::kNone, false, false, "png1", false, 1},
                       Param{ImageFormat::kPgm, TiffCodec::kNone, false, false, "pgm_raw", true},
                       Param{ImageFormat::kPgm, TiffCodec::kNone, true, false, "pgm_quality"},
                       Param{ImageFormat::kPgm, TiffCodec::kNone, false, true, "pgm_tracker"}),
     nameOf);
 
-// Known to allocate per set (libtiff with libzstd or zlib: libtiff allocates
-// its state per file and has no allocator hook); run with
-// --gtest_also_run_disabled_tests for the counts. PNG at level 6 takes the
-// same path as level 1 at about three times the time (0 allocations in a
-// 300-set window when run).
-INSTANTIATE_TEST_SUITE_P(
-    DISABLED_KnownToAllocate, FramePathAllocation,
-    ::testing::Values(Param{ImageFormat::kTiff, TiffCodec::kZstd, false, false, "tiff_zstd"},
-                      Param{ImageFormat::kTiff, TiffCodec::kDeflate, false, false, "tiff_deflate"}),
-    nameOf);
+// PNG at level 6 takes the same path as level 1 at about three times the
+// time (0 allocations in a 300-set window when run with
+// --gtest_also_run_disabled_tests).
 INSTANTIATE_TEST_SUITE_P(DISABLED_Slow, FramePathAllocation,
                          ::testing::Values(Param{ImageFormat::kPng, TiffCodec::kNone, false, false,
                                                  "png6", false, 6}),
