@@ -35,7 +35,7 @@ set(CPACK_DEBIAN_PACKAGE_SECTION misc)
 set(CPACK_DEBIAN_PACKAGE_PRIORITY optional)
 set(CPACK_DEBIAN_PACKAGE_HOMEPAGE "file:///usr/share/doc/alignd/README.md")
 set(ALIGND_DEB_CROSS_DEPENDS
-    "libaravis-0.8-0 (>= 0.8.26), libc6 (>= 2.35), libfftw3-single3 (>= 3.3.10), libfmt9 (>= 9.1.0+ds1), libgcc-s1 (>= 3.4), libglib2.0-0 (>= 2.12.0), libgpiod2 (>= 1.5.1), libhwy1 (>= 0.16.0), libopencv-calib3d406 (>= 4.6.0+dfsg), libopencv-contrib406 (>= 4.6.0+dfsg), libopencv-core406 (>= 4.6.0+dfsg), libopencv-imgcodecs406 (>= 4.6.0+dfsg), libopencv-imgproc406 (>= 4.6.0+dfsg), libopencv-video406 (>= 4.6.0+dfsg), libopencv-videoio406 (>= 4.6.0+dfsg), libpng16-16 (>= 1.6.2-1), libspdlog1.10-fmt9, libstdc++6 (>= 12), libsystemd0, libyaml-cpp0.7 (>= 0.7.0), libzstd1 (>= 1.5.2), zlib1g (>= 1:1.2.0)")
+    "libaravis-0.8-0 (>= 0.8.26), libc6 (>= 2.35), libdeflate0 (>= 1.0), libfftw3-single3 (>= 3.3.10), libfmt9 (>= 9.1.0+ds1), libgcc-s1 (>= 3.4), libglib2.0-0 (>= 2.12.0), libgpiod2 (>= 1.5.1), libhwy1 (>= 0.16.0), libopencv-calib3d406 (>= 4.6.0+dfsg), libopencv-contrib406 (>= 4.6.0+dfsg), libopencv-core406 (>= 4.6.0+dfsg), libopencv-imgcodecs406 (>= 4.6.0+dfsg), libopencv-imgproc406 (>= 4.6.0+dfsg), libopencv-video406 (>= 4.6.0+dfsg), libopencv-videoio406 (>= 4.6.0+dfsg), libpng16-16 (>= 1.6.2-1), libspdlog1.10-fmt9, libstdc++6 (>= 12), libsystemd0, libyaml-cpp0.7 (>= 0.7.0), libzstd1 (>= 1.5.2)")
 if(CMAKE_CROSSCOMPILING)
   set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS OFF)
   set(CPACK_DEBIAN_PACKAGE_DEPENDS "${ALIGND_DEB_CROSS_DEPENDS}")

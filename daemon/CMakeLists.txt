@@ -1,7 +1,7 @@
 # The alignd executable and the libraries it is built from. Dependency rules:
 #   core     -> OpenCV core only (frames, pool, queues)
 #   align    -> core, OpenCV (calibration, maps); knows nothing of cameras
-#   storage  -> core, zlib, libzstd, libpng (session files, index; no OpenCV imgcodecs)
+#   storage  -> core, libdeflate, libzstd, libpng (session files, index; no OpenCV imgcodecs)
 #   pipeline -> core, align, storage, drivers (the stages and their threads)
 #   app      -> everything (config, command line, main)
 

@@ -1,10 +1,10 @@
 #include "daemon/storage/session_writer.h"
 
 #include <fcntl.h>
+#include <libdeflate.h>
 #include <sys/stat.h>
 #include <sys/statvfs.h>
 #include <unistd.h>
-#include <zlib.h>
 #include <zstd.h>
 
 #include <algorithm>
@@ -208,9 +208,11 @@ void differenceRow(const T* in, T* out, int n) {
 }
 
 // Mono 8/16-bit frames as TIFF: uncompressed, or one strip with horizontal
-// differencing compressed through zlib (Adobe Deflate) or libzstd, whose
-// state (a z_stream, a ZSTD_CCtx) is made for the first image and reset for
-// the next: after the first image of a size nothing is allocated per image.
+// differencing compressed through libdeflate (Adobe Deflate: a zlib stream,
+// as libtiff writes it with libdeflate) or libzstd, whose state (a
+// libdeflate compressor per level, a ZSTD_CCtx) is made for the first image
+// and kept for the next: after the first image of a size nothing is
+// allocated per image.
 // The borrowed frame is never modified (the predictor writes to staging).
 class TiffEncoder {
  public:
@@ -218,7 +220,7 @@ class TiffEncoder {
   TiffEncoder(const TiffEncoder&) = delete;
   TiffEncoder& operator=(const TiffEncoder&) = delete;
   ~TiffEncoder() {
-    if (zlibReady_) deflateEnd(&zlib_);
+    libdeflate_free_compressor(deflate_);
     ZSTD_freeCCtx(zstd_);
   }
 
@@ -232,8 +234,13 @@ class TiffEncoder {
     std::size_t bound = dataBytes;
     if (codec == TiffCodec::kZstd) bound = ZSTD_compressBound(dataBytes);
     if (codec == TiffCodec::kDeflate) {
-      if (!readyZlib(level)) return 0;
-      bound = deflateBound(&zlib_, static_cast<uLong>(dataBytes));
+      if (deflate_ == nullptr || deflateLevel_ != level) {
+        libdeflate_free_compressor(deflate_);
+        deflate_ = libdeflate_alloc_compressor(level);
+        deflateLevel_ = level;
+      }
+      if (deflate_ == nullptr) return fail("libdeflate: cannot make a compressor");
+      bound = libdeflate_zlib_compress_bound(deflate_, dataBytes);
     }
     if (bound > 0xFFFFFFFFu - offset) return fail("image too large for a TIFF strip");
     if (buffer_.size() < offset + bound) buffer_.resize(offset + bound);
@@ -263,13 +270,8 @@ class TiffEncoder {
       stripBytes = ZSTD_compressCCtx(zstd_, strip, bound, staging_.data(), dataBytes, level);
       if (ZSTD_isError(stripBytes) != 0U) return fail(ZSTD_getErrorName(stripBytes));
     } else {
-      if (deflateReset(&zlib_) != Z_OK) return fail("zlib: deflateReset failed");
-      zlib_.next_in = staging_.data();
-      zlib_.avail_in = static_cast<uInt>(dataBytes);
-      zlib_.next_out = strip;
-      zlib_.avail_out = static_cast<uInt>(bound);
-      if (deflate(&zlib_, Z_FINISH) != Z_STREAM_END) return fail("zlib: deflate did not finish");
-      stripBytes = bound - zlib_.avail_out;
+      stripBytes = libdeflate_zlib_compress(deflate_, staging_.data(), dataBytes, strip, bound);
+      if (stripBytes == 0) return fail("libdeflate: the strip did not fit its bound");
     }
     writeTiffDirectory(
         buffer_.data(), image,
@@ -287,27 +289,10 @@ class TiffEncoder {
     return 0;
   }
 
-  bool readyZlib(int level) {
-    if (zlibReady_ && zlibLevel_ == level) return true;
-    if (zlibReady_) {
-      deflateEnd(&zlib_);
-      zlibReady_ = false;
-    }
-    zlib_ = z_stream{};
-    if (deflateInit(&zlib_, level) != Z_OK) {
-      fail("zlib: deflateInit failed");
-      return false;
-    }
-    zlibReady_ = true;
-    zlibLevel_ = level;
-    return true;
-  }
-
   std::vector<std::uint8_t> buffer_;
   std::vector<std::uint8_t> staging_;
-  z_stream zlib_{};
-  bool zlibReady_ = false;
-  int zlibLevel_ = -1;
+  libdeflate_compressor* deflate_ = nullptr;
+  int deflateLevel_ = -1;
   ZSTD_CCtx* zstd_ = nullptr;
   const char* error_ = nullptr;
 };

@@ -19,7 +19,7 @@ const char* toString(ImageFormat format);
 Result<ImageFormat> parseImageFormat(const std::string& text);  // "pgm" | "tiff" | "png"
 
 // Compression inside a TIFF frame file (all lossless: Adobe Deflate through
-// zlib, zstd through libzstd, with the horizontal-differencing predictor when
+// libdeflate, zstd through libzstd, with the horizontal-differencing predictor when
 // compressed; files libtiff reads).
 enum class TiffCodec : std::uint8_t { kNone, kDeflate, kZstd };
 const char* toString(TiffCodec codec);

@@ -21,6 +21,7 @@ find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 
 # -O1 and line tables only (what ASan's and libFuzzer's stack traces print):
 # the build is part of the test suite, so it compiles no more than the
@@ -51,7 +52,7 @@ add_library(fuzz_storage STATIC ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
 target_include_directories(fuzz_storage PUBLIC ${ALIGND_ROOT})
 target_compile_options(fuzz_storage PRIVATE ${FUZZ_FLAGS} -O0)
 target_link_libraries(fuzz_storage PUBLIC opencv_core opencv_imgproc PNG::PNG ZLIB::ZLIB
-                                          PkgConfig::ZSTD spdlog::spdlog fuzz_core)
+                                          PkgConfig::ZSTD PkgConfig::LIBDEFLATE spdlog::spdlog fuzz_core)
 
 function(alignd_fuzzer name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
