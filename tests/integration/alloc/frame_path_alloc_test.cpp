@@ -6,7 +6,8 @@
 // replaces the global allocation functions: every operator new/new[] (plain,
 // aligned, nothrow) and the C allocator (malloc, calloc, realloc,
 // posix_memalign, aligned_alloc, memalign, valloc, pvalloc), so that OpenCV's
-// cv::fastMalloc and C libraries (libdeflate, libzstd, libpng, zlib) are counted as well as C++ code.
+// cv::fastMalloc and C libraries (libdeflate, libzstd, libpng, zlib) are
+// counted as well as C++ code.
 //
 // Which threads count: every thread except the test's own (control) thread,
 // which is marked exempt with a thread_local flag. The stage threads are made
