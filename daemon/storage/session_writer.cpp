@@ -224,7 +224,7 @@ class TiffEncoder {
     ZSTD_freeCCtx(zstd_);
   }
 
-  // The file's size in buffer(), 0 on failure (error() says why).
+  // The file (at data()): its size, 0 on failure (error() says why).
   std::size_t encode(const cv::Mat& image, TiffCodec codec, int level) {
     error_ = nullptr;
     const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
