@@ -581,20 +581,21 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
   while (end < published && sentNs(end) <= leaderRealtimeNs) ++end;
   if (end == triggersConsumed_) {
     // More frames than firings: the camera ran a firing twice, or sent a
-    // frame of its own. Delivered without an id (pairing falls back to time).
+    // frame of its own. It goes on without an id (pairing falls back to time;
+    // a frame with a bad status is still dropped below).
     const std::uint64_t unmatched = triggerUnmatched_.fetch_add(1, std::memory_order_relaxed) + 1;
     if (unmatchedLogged_ < kUnmatchedLogged) {
       ++unmatchedLogged_;
       if (published > triggersConsumed_) {
         spdlog::warn(
             "{}: a frame received {:.1f} ms before the next firing was sent answers none; "
-            "delivered without a trigger id ({} so far)",
+            "it has no trigger id ({} so far)",
             name_, static_cast<double>(sentNs(triggersConsumed_) - leaderRealtimeNs) * 1e-6,
             unmatched);
       } else {
         spdlog::warn(
-            "{}: a frame answers no firing (all {} sent were answered); delivered without a "
-            "trigger id ({} so far)",
+            "{}: a frame answers no firing (all {} sent were answered); it has no trigger "
+            "id ({} so far)",
             name_, published, unmatched);
       }
     }
