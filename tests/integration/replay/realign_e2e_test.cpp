@@ -38,19 +38,12 @@ fs::path climbingFlight() {
 
 fs::path record(const fs::path& out, const std::vector<std::string>& extra) {
   const fs::path f = climbingFlight();
-  std::vector<std::string> args = {test::alignd(),
-                                   "replay",
-                                   "--calibration",
-                                   (f / "calibration.yml").string(),
-                                   "--camera",
-                                   (f / "cam0").string(),
-                                   "--camera",
-                                   (f / "cam1").string(),
-                                   "--out",
-                                   out.string(),
-                                   "--fast",
-                                   "--min-free-mb",
-                                   "0",
+  std::vector<std::string> args = {test::alignd(),  "replay",
+                                   "--calibration", (f / "calibration.yml").string(),
+                                   "--camera",      (f / "cam0").string(),
+                                   "--camera",      (f / "cam1").string(),
+                                   "--out",         out.string(),
+                                   "--min-free-mb", "0",
                                    "--store-raw"};
   args.insert(args.end(), extra.begin(), extra.end());
   const RunResult r = run(args);
@@ -101,7 +94,7 @@ void expectReproduced(const fs::path& session, const fs::path& out) {
 
 TEST(RealignEndToEnd, FixedDisparitySessionIsReproducedBitForBit) {
   TempDir out("alignd-realign");
-  const fs::path session = record(out / "rec", {"--disparity", "15", "--format", "png"});
+  const fs::path session = record(out / "rec", {"--fast", "--disparity", "15", "--format", "png"});
   ASSERT_FALSE(session.empty());
   const std::vector<IndexRow> rows = rowsOf(session);
   ASSERT_FALSE(rows.empty());
@@ -111,7 +104,10 @@ TEST(RealignEndToEnd, FixedDisparitySessionIsReproducedBitForBit) {
 
 TEST(RealignEndToEnd, TrackedDisparitySessionIsReproducedBitForBit) {
   TempDir out("alignd-realign");
-  const fs::path session = record(out / "rec", {"--disparity", "auto", "--start-disparity", "15"});
+  // Paced at half the recorded rate: with --fast a sanitizer build on a
+  // loaded machine ended the 20 sets before the first new map landed.
+  const fs::path session =
+      record(out / "rec", {"--rate", "2.5", "--disparity", "auto", "--start-disparity", "15"});
   ASSERT_FALSE(session.empty());
   // The disparity must really change mid-session, or this proves nothing more
   // than the fixed case.
@@ -124,7 +120,7 @@ TEST(RealignEndToEnd, TrackedDisparitySessionIsReproducedBitForBit) {
 
 TEST(RealignEndToEnd, SessionsThatCannotBeRealignedAreRefusedNamingTheCause) {
   TempDir out("alignd-realign");
-  const fs::path session = record(out / "rec", {"--disparity", "15"});
+  const fs::path session = record(out / "rec", {"--fast", "--disparity", "15"});
   ASSERT_FALSE(session.empty());
 
   // A session recorded without raw frames: exit 2, the directory and the reason.
