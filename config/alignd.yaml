@@ -163,7 +163,7 @@ storage:
   # itself when space is back. 0 = write until the filesystem is full.
   min_free_mb: 300          # default 300
   free_check_ms: 1000       # statvfs at most this often; in between the writer counts what it wrote
-  # Durability (what a power cut can lose; see README "Durability"):
+  # Durability (what a power cut can lose; see docs/output.md, "Durability"):
   #   none         no flush while recording
   #   index        one syncfs() of files, directories and index every fsync_interval_ms,
   #                when storage fills and at shutdown: at most that long is lost (default)
@@ -193,7 +193,7 @@ health:
 log:
   level: info               # trace | debug | info | warn | error (default info)
 
-# Real-time placement of the threads (default: none; see README "Real-time
+# Real-time placement of the threads (default: none; see docs/realtime.md, "Real-time
 # setup"). Per thread role: cpus, a CPU list as taskset takes it ("2", "2-3",
 # "0,2-3"; default: any CPU), and priority, 1..99 for SCHED_FIFO at that
 # priority (default 0: the normal scheduler). Applied when permitted (the unit

@@ -144,7 +144,7 @@ TEST(MethodComparison, EndPointErrorClaimsHoldOnASmallBenchmark) {
   }
   {
     // Maps held for two sets while the ground moves up to 4 px/s: a looser
-    // bound than measuring every set (see README, "Method comparison").
+    // bound than measuring every set (see docs/method-comparison.md).
     SCOPED_TRACE("alignd replay --disparity auto, measuring every other set");
     const std::vector<double> epe = replayEpe(results / "replay-every2");
     ASSERT_EQ(epe.size(), 100u);

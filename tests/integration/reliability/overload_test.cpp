@@ -5,7 +5,7 @@
 // storage device: no throttled block device (dm-delay) is available where the
 // test suite runs.
 //
-// What must hold (the overflow policy, README "Reliability"): the newest set
+// What must hold (the overflow policy, docs/reliability.md): the newest set
 // is dropped where it finds no room — with a slow writer that is the aligned
 // frame pool in front of the writer ("no free aligned buffer") — and counted;
 // the source delivers every frame of the flight (none waits, none is skipped);
