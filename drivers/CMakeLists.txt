@@ -5,6 +5,7 @@ add_subdirectory(replay)
 add_subdirectory(aravis)
 add_subdirectory(v4l2)
 add_subdirectory(gpio)
+add_subdirectory(mavlink)
 
 # The registry of sources by name, with every driver this build has.
 add_library(alignd_drivers STATIC source_registry.cpp replay/replay_config.cpp)
