@@ -3,3 +3,9 @@ alignd_add_gtest(test_mavlink_parser
   SOURCES mavlink_parser_test.cpp
   LIBS alignd::driver_mavlink
   LABELS "unit")
+
+# UDP and serial (a pseudo-terminal) transports on their thread, the .tlog reader.
+alignd_add_gtest(test_mavlink_transport
+  SOURCES mavlink_transport_test.cpp
+  LIBS alignd::driver_mavlink util
+  LABELS "unit;threads")
