@@ -9,3 +9,10 @@ alignd_add_gtest(test_mavlink_transport
   SOURCES mavlink_transport_test.cpp
   LIBS alignd::driver_mavlink util
   LABELS "unit;threads")
+
+# The pose history: the boot-to-host clock, interpolation, lock-free readers
+# while the writer runs (also under ThreadSanitizer).
+alignd_add_gtest(test_pose_history
+  SOURCES pose_history_test.cpp
+  LIBS alignd::telemetry
+  LABELS "unit;threads")
