@@ -18,3 +18,8 @@ if(TARGET alignd_driver_v4l2 AND TARGET alignd_driver_gpio)
   set_tests_properties(vm_drivers PROPERTIES LABELS "integration;vm" SKIP_RETURN_CODE 77
                        TIMEOUT 900 COST 40)
 endif()
+
+# The KVM fallback of vm_boot.sh (the boot helper of the VM tests), against a
+# stand-in qemu: needs neither qemu nor a kernel.
+add_test(NAME vm_boot_fallback COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/vm_boot_test.sh)
+set_tests_properties(vm_boot_fallback PROPERTIES LABELS "integration;vm" TIMEOUT 120)

@@ -137,6 +137,8 @@ echo "gpio-sim.ko" >> "$MODLIST"
 
 cat > "$ROOT/init" <<'INIT'
 #!/bin/busybox sh
+# A line at once: the boot's KVM check waits for the console's first output.
+/bin/busybox echo "vm: init started"
 /bin/busybox --install -s /bin
 export PATH=/bin
 mount -t proc proc /proc
@@ -176,29 +178,22 @@ log "initramfs $(du -h "$CACHE/initramfs.cpio" | cut -f1), kernel $KERNEL"
 # ---- 4. boot ----
 # KVM when this host offers it and it works (real timing for vivid); TCG
 # otherwise, which is slower (vivid drops frames; every test still holds) but
-# needs nothing. ALIGND_VM_ACCEL=tcg forces TCG.
+# needs nothing. A KVM that fails (an internal error, a paused guest, no
+# console output) is given up within seconds (vm_boot.sh). ALIGND_VM_ACCEL=tcg
+# forces TCG.
+. "$(dirname "${BASH_SOURCE[0]}")/vm_boot.sh"
 CONSOLE="$CACHE/console.log"
-boot() {  # boot <name> <qemu accel args...>; sets $status and $line
-  local name="$1"; shift
-  log "booting under qemu ($name), timeout ${TIMEOUT}s"
-  set +e
-  timeout --foreground "$TIMEOUT" qemu-system-x86_64 "$@" -machine q35 -smp 2 -m 1536 \
-    -kernel "$KERNEL" -initrd "$CACHE/initramfs.cpio" \
-    -append "console=ttyS0 rdinit=/init panic=-1 quiet loglevel=4" \
-    -display none -monitor none -serial stdio -no-reboot < /dev/null 2>&1 | tee "$CONSOLE" | tr -d '\r'
-  status=${PIPESTATUS[0]}
-  set -e
-  line="$(tr -d '\r' < "$CONSOLE" | grep -a '^ALIGND_VM_RESULT:' | tail -n1 || true)"
-}
-status=0; line=""
-if [[ -r /dev/kvm && -w /dev/kvm && "${ALIGND_VM_ACCEL:-}" != "tcg" ]]; then
-  boot KVM -accel kvm -cpu host
-  if [[ -z "$line" && $status -ne 124 ]]; then
-    log "qemu with KVM ended without a result (exit $status): running under TCG instead"
-  fi
-fi
-if [[ -z "$line" && $status -ne 124 ]]; then
-  boot TCG -accel tcg -cpu max
+QEMU_ARGS=(-machine q35 -smp 2 -m 1536 -kernel "$KERNEL" -initrd "$CACHE/initramfs.cpio"
+           -append "console=ttyS0 rdinit=/init panic=-1 quiet loglevel=4" -no-reboot)
+result_line() { tr -d '\r' < "$CONSOLE" | grep -a '^ALIGND_VM_RESULT:' | tail -n1 || true; }
+vm_boot "$CONSOLE" "$TIMEOUT" "${QEMU_ARGS[@]}"
+status=$VM_BOOT_STATUS
+line="$(result_line)"
+if [[ -z "$line" && $status -ne 124 && "$VM_BOOT_ACCEL" == kvm ]]; then
+  log "qemu with KVM ended without a result (exit $status): running under TCG instead"
+  ALIGND_VM_ACCEL=tcg vm_boot "$CONSOLE" "$TIMEOUT" "${QEMU_ARGS[@]}"
+  status=$VM_BOOT_STATUS
+  line="$(result_line)"
 fi
 [[ $status -eq 124 ]] && { echo "FAILED: the VM did not finish within ${TIMEOUT}s" >&2; exit 1; }
 log "result: ${line:-none}"
