@@ -130,14 +130,15 @@ Parser::Parser(int followSystem) {
   if (followSystem >= 0 && followSystem <= 255) stats_.followedSystem.store(followSystem);
 }
 
-void Parser::feed(std::span<const std::uint8_t> bytes, std::int64_t receiptNs, MessageSink& sink) {
+void Parser::feed(std::span<const std::uint8_t> bytes, std::int64_t receiptNs, MessageSink& sink,
+                  bool endsFrame) {
   bump(stats_.bytes, bytes.size());
   while (!bytes.empty()) {
     const std::size_t n = std::min(bytes.size(), buffer_.size() - size_);
     std::memcpy(buffer_.data() + size_, bytes.data(), n);
     size_ += n;
     bytes = bytes.subspan(n);
-    parseBuffer(receiptNs, sink);
+    parseBuffer(endsFrame && bytes.empty(), receiptNs, sink);
   }
 }
 
@@ -146,7 +147,7 @@ void Parser::flush() {
   size_ = 0;
 }
 
-void Parser::parseBuffer(std::int64_t receiptNs, MessageSink& sink) {
+void Parser::parseBuffer(bool endsFrame, std::int64_t receiptNs, MessageSink& sink) {
   std::size_t pos = 0;
   while (pos < size_) {
     const std::uint8_t magic = buffer_[pos];
@@ -163,7 +164,10 @@ void Parser::parseBuffer(std::int64_t receiptNs, MessageSink& sink) {
     const std::size_t frame =
         (v2 ? kHeaderV2 : kHeaderV1) + length + kChecksum + (isSigned ? kSignature : 0);
     if (avail < frame) break;
-    if (handleFrame(buffer_.data() + pos, frame, receiptNs, sink) == FrameResult::kConsumed) {
+    const FrameResult result =
+        handleFrame(buffer_.data() + pos, frame, avail, endsFrame, receiptNs, sink);
+    if (result == FrameResult::kWait) break;
+    if (result == FrameResult::kConsumed) {
       pos += frame;
     } else {
       ++pos;
@@ -175,8 +179,8 @@ void Parser::parseBuffer(std::int64_t receiptNs, MessageSink& sink) {
   if (size_ > 0 && pos > 0) std::memmove(buffer_.data(), buffer_.data() + pos, size_);
 }
 
-Parser::FrameResult Parser::handleFrame(const std::uint8_t* f, std::size_t size,
-                                        std::int64_t receiptNs, MessageSink& sink) {
+Parser::FrameResult Parser::handleFrame(const std::uint8_t* f, std::size_t size, std::size_t avail,
+                                        bool endsFrame, std::int64_t receiptNs, MessageSink& sink) {
   const bool v2 = f[0] == kMagicV2;
   const std::size_t header = v2 ? kHeaderV2 : kHeaderV1;
   const std::size_t length = f[1];
@@ -184,17 +188,22 @@ Parser::FrameResult Parser::handleFrame(const std::uint8_t* f, std::size_t size,
       v2 ? (std::uint32_t{f[7]} | std::uint32_t{f[8]} << 8 | std::uint32_t{f[9]} << 16) : f[5];
   const MessageInfo* info = findMessage(id);
   if (info == nullptr) {
-    // Cannot be checked without its CRC_EXTRA: it may be a false start in
-    // noise, so only its magic byte is dropped (a real frame's payload is then
-    // searched too, and never holds a frame of a known id that checks).
+    // Cannot be checked without its CRC_EXTRA. Taken as a frame (and skipped
+    // whole) when the next frame's magic follows it, or when it ends data that
+    // ends on a frame boundary (a tlog record); otherwise it is a false start in noise or in
+    // another frame, and only its magic byte is dropped: a false start never swallows a good frame.
+    if (size == avail && !endsFrame) return FrameResult::kWait;
+    const bool framed = size == avail || f[size] == kMagicV1 || f[size] == kMagicV2;
+    if (!framed) return FrameResult::kRejected;
     bump(stats_.unknownMessages);
-    return FrameResult::kRejected;
+    bump(stats_.packets);
+    bump(v2 ? stats_.packetsV2 : stats_.packetsV1);
+    return FrameResult::kConsumed;
   }
   std::uint16_t crc = crcAccumulate({f + 1, header - 1 + length}, kCrcInit);
   crc = crcAccumulate(info->crcExtra, crc);
   const std::uint16_t wire =
       static_cast<std::uint16_t>(f[header + length] | (f[header + length + 1] << 8));
-  (void)size;
   if (crc != wire) {
     bump(stats_.crcErrors);
     return FrameResult::kRejected;

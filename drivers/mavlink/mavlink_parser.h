@@ -43,11 +43,12 @@ struct ParserStats {
 //
 // Frames: v1 `FE len seq sys comp msg payload crc`, v2 `FD len incompat compat
 // seq sys comp msg[3] payload crc [signature 13]`. The checksum covers every
-// byte after the magic and then the message's CRC_EXTRA. A failed checksum,
-// or an id alignd does not decode (which cannot be checked: counted as
-// unknown), drops only the magic byte, and the search for the next frame
-// starts on the byte after it: a false frame start in noise never swallows a
-// good frame behind it. v2 payloads may come truncated
+// byte after the magic and then the message's CRC_EXTRA. A failed checksum
+// drops only the magic byte, and the search for the next frame starts on the
+// byte after it: a false frame start in noise never swallows a good frame
+// behind it. An id alignd does not decode cannot be checked: it counts as an
+// unknown message and is skipped whole when the next magic byte follows it
+// (or it ends a tlog record), else only its magic byte is dropped. v2 payloads may come truncated
 // (trailing zeros removed): they are zero-extended to the message's length.
 // A v2 frame whose incompatibility flags have any bit but "signed" set is
 // dropped. Signatures are skipped and counted, never verified.
@@ -71,19 +72,22 @@ class Parser {
 
   // Parses `bytes` (the continuation of what came before), calling `sink` for
   // each message of the followed system. A frame cut at the end waits in the
-  // parser for the next call.
-  void feed(std::span<const std::uint8_t> bytes, std::int64_t receiptNs, MessageSink& sink);
+  // parser for the next call. endsFrame: the bytes end on a frame boundary
+  // (one tlog record), so a frame of an unknown id that ends them is whole.
+  void feed(std::span<const std::uint8_t> bytes, std::int64_t receiptNs, MessageSink& sink,
+            bool endsFrame = false);
   // Drops a frame left incomplete (the end of a tlog record, of a file).
   void flush();
 
   const ParserStats& stats() const { return stats_; }
 
  private:
-  enum class FrameResult { kConsumed, kRejected };
+  enum class FrameResult { kConsumed, kRejected, kWait };
   // Parses whatever complete frames buffer_ holds.
-  void parseBuffer(std::int64_t receiptNs, MessageSink& sink);
-  FrameResult handleFrame(const std::uint8_t* frame, std::size_t size, std::int64_t receiptNs,
-                          MessageSink& sink);
+  void parseBuffer(bool endsFrame, std::int64_t receiptNs, MessageSink& sink);
+  // frame: `size` bytes of a frame, `avail` bytes buffered from its start.
+  FrameResult handleFrame(const std::uint8_t* frame, std::size_t size, std::size_t avail,
+                          bool endsFrame, std::int64_t receiptNs, MessageSink& sink);
   void deliver(const Message& message, MessageKind kind, MessageSink& sink);
 
   ParserStats stats_;

@@ -41,7 +41,7 @@ TlogStats TlogReader::read(const std::filesystem::path& path, MessageSink& sink)
     if (stats.records == 0) stats.firstUtcUs = utcUs;
     stats.lastUtcUs = utcUs;
     ++stats.records;
-    parser_.feed({record + 8, frame}, utcUs * 1000, sink);
+    parser_.feed({record + 8, frame}, utcUs * 1000, sink, /*endsFrame=*/true);
     parser_.flush();
     pos += 8 + frame;
   }

@@ -269,8 +269,8 @@ TEST(MavlinkParser, BadFramesAreCountedAndTheNextGoodOneIsFound) {
   append(bytes, frame(33, oversized));  // length
   append(bytes, frame(33, test::positionPayload(5, 2, 3, 4, 5), {.version = 1, .truncate = false}));
   append(bytes, frame(33, {1, 2, 3}, {.version = 1}));  // v1 short
-  append(bytes, frame(77, {1, 2, 3, 4, 5}));            // unknown
   append(bytes, {0x00, 0xFD, 0x13});                    // noise
+  append(bytes, frame(77, {1, 2, 3, 4, 5}));            // unknown
   append(bytes, frame(30, test::attitudePayload(6, 0, 0, 0)));
   auto cut = frame(30, test::attitudePayload(7, 0, 0, 0));
   cut.resize(cut.size() - 5);
@@ -281,7 +281,7 @@ TEST(MavlinkParser, BadFramesAreCountedAndTheNextGoodOneIsFound) {
   EXPECT_EQ(s.crcErrors.load(), 2u);
   EXPECT_EQ(s.incompatible.load(), 1u);
   EXPECT_EQ(s.lengthErrors.load(), 2u);
-  EXPECT_EQ(s.unknownMessages.load(), 2u);  // id 77 and the false start in the noise
+  EXPECT_EQ(s.unknownMessages.load(), 1u);  // id 77 (the false start in the noise is not framed)
   ASSERT_EQ(sink.messages.size(), 3u);
   EXPECT_EQ(std::get<GlobalPositionInt>(sink.messages[1].payload).timeBootMs, 5u);
   EXPECT_EQ(std::get<Attitude>(sink.messages[2].payload).timeBootMs, 6u);
