@@ -7,14 +7,15 @@
 
 #include "daemon/align/calibration.h"
 #include "daemon/align/fused_map.h"
+#include "daemon/core/shared_ref.h"
 #include "daemon/core/status.h"
 
 namespace alignd {
 
 // The maps that align one frame set at one disparity: one FusedRectifyMap per
 // camera (camera 0 the reference) and the rectangle where all cameras overlap
-// with valid pixels.
-struct MapSet {
+// with valid pixels. A Retired object: frame sets share it (SetPlan::maps).
+struct MapSet final : Retired {
   double disparityPx = 0.0;
   std::vector<FusedRectifyMap> maps;
   cv::Rect validOverlap;

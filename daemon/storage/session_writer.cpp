@@ -771,6 +771,21 @@ Status SessionWriter::fail(const FrameSet& set, int err, std::string what) {
 
 Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, bool lowQuality,
                             const FrameSet* raw) {
+  SetItem item;
+  item.aligned = set;
+  if (raw != nullptr) item.raw = *raw;
+  item.record.disparityPx = set.disparityPx;
+  item.record.disparitySource = set.disparitySource;
+  item.record.alignNs = set.alignNs;
+  if (ssim.has_value()) item.record.ssim = *ssim;
+  item.record.lowQuality = lowQuality;
+  return write(item);
+}
+
+Status SessionWriter::write(const SetItem& item) {
+  const FrameSet& set = item.aligned;
+  const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
+  const SetRecord& record = item.record;
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
   if (state_ == StorageState::kClosed) {
@@ -896,17 +911,18 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
     fits = fits && appendChar(p, end, ',') &&
            appendNumber(p, end, set.frames[static_cast<std::size_t>(i)]->info.timestampNs);
   }
-  fits = fits && appendChar(p, end, ',') && appendFixed(p, end, set.disparityPx, 6) &&
-         appendChar(p, end, ',') && appendText(p, end, toString(set.disparitySource)) &&
+  fits = fits && appendChar(p, end, ',') && appendFixed(p, end, record.disparityPx, 6) &&
+         appendChar(p, end, ',') && appendText(p, end, toString(record.disparitySource)) &&
          appendChar(p, end, ',') &&
-         appendFixed(p, end, static_cast<double>(set.alignNs) / 1e6, 3) && appendChar(p, end, ',');
-  const bool scored = ssim.has_value() && std::isfinite(*ssim);
-  if (fits && scored) fits = appendFixed(p, end, *ssim, 4);
+         appendFixed(p, end, static_cast<double>(record.alignNs) / 1e6, 3) &&
+         appendChar(p, end, ',');
+  const bool scored = std::isfinite(record.ssim);
+  if (fits && scored) fits = appendFixed(p, end, record.ssim, 4);
   if (opt.ssimScale > 0) {
     fits = fits && appendChar(p, end, ',');
     if (fits && scored) fits = appendNumber(p, end, static_cast<std::uint64_t>(opt.ssimScale));
     fits = fits && appendChar(p, end, ',');
-    if (fits && scored && lowQuality) fits = appendText(p, end, "low");
+    if (fits && scored && record.lowQuality) fits = appendText(p, end, "low");
   }
   for (int i = 0; i < opt.cameras; ++i) {
     char rel[256];
@@ -915,7 +931,7 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
   }
   if (opt.rawEnabled) {
     // Shortest text that reads back (from_chars/strtod) to the identical double.
-    fits = fits && appendChar(p, end, ',') && appendNumber(p, end, set.disparityPx);
+    fits = fits && appendChar(p, end, ',') && appendNumber(p, end, record.disparityPx);
     for (int i = 0; i < opt.cameras; ++i) {
       char rel[256];
       std::snprintf(rel, sizeof rel, "raw/cam%d/%s", i, rawNames[i]);

@@ -10,6 +10,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/core/frame_set.h"
+#include "daemon/core/set_item.h"
 #include "daemon/core/status.h"
 
 namespace alignd {
@@ -137,12 +138,16 @@ class SessionWriter {
   SessionWriter(const SessionWriter&) = delete;
   SessionWriter& operator=(const SessionWriter&) = delete;
 
-  // Writes one aligned set (images from set.frames[0..cameras)) with its quality
-  // score, if one was computed (lowQuality: flagged in the index), and, with
-  // rawEnabled, the frames it was aligned from (raw->frames, required then). On error
+  // Writes one aligned set (images from item.aligned.frames[0..cameras)), its
+  // index row from item.record (the ssim column empty when record.ssim is NaN;
+  // lowQuality: flagged in the index), and, with rawEnabled, the frames it was
+  // aligned from (item.raw, required then). On error
   // nothing of the set stays under a final name, no row is written, the set is counted as not
   // stored, and the returned error names the path and the errno. In kFull the call touches nothing
   // on disk (except a due free-space check) and returns an error.
+  Status write(const SetItem& item);
+  // The same for a bare set (tools, tests): its record from set.disparityPx,
+  // set.disparitySource, set.alignNs and the arguments.
   Status write(const FrameSet& set, std::optional<double> ssim = std::nullopt,
                bool lowQuality = false, const FrameSet* raw = nullptr);
   // Makes the session durable (syncfs) and closes the index. Also done by the

@@ -1,0 +1,52 @@
+#pragma once
+
+#include <cstdint>
+#include <limits>
+
+#include "daemon/core/frame_set.h"
+#include "daemon/core/shared_ref.h"
+
+namespace alignd {
+
+struct MapSet;  // daemon/align/rig_aligner.h
+
+// How one set is aligned, decided once by the disparity planner before its
+// remaps and carried with the set to the writer.
+struct SetPlan {
+  // The maps to use. Shared: a set keeps its maps while newer ones are swapped
+  // in; the last reference is freed by the planner's builder thread, never by
+  // a frame-path thread.
+  SharedRef<const MapSet> maps;
+  double mapsDisparityPx = 0.0;  // the disparity the maps were built for
+  // Applied on top of the maps, along the rectified rows: a constant for now
+  // (0: the maps are used as they are), later a per-pixel field.
+  double offsetPx = 0.0;
+  DisparitySource source = DisparitySource::kFixed;  // where the disparity came from
+
+  double disparityPx() const { return mapsDisparityPx + offsetPx; }
+};
+
+// What is known about a set once it is aligned and measured; the index row is
+// written from it.
+struct SetRecord {
+  double disparityPx = 0.0;  // the disparity the set was aligned with
+  DisparitySource disparitySource = DisparitySource::kFixed;
+  std::int64_t alignNs = 0;                                // time in the remaps
+  double ssim = std::numeric_limits<double>::quiet_NaN();  // NaN: not measured
+  bool lowQuality = false;                                 // ssim below the threshold
+};
+
+// One frame set as it travels from pairing to the writer: the frames it was
+// captured as, the frames it was aligned into, its plan and its record.
+//
+// Ownership: the frames are borrowed from their pools (whoever consumes the
+// item last returns them); `raw` is empty (cameras == 0) once its frames went
+// back, i.e. unless storage.raw keeps them for the writer.
+struct SetItem {
+  FrameSet raw;
+  FrameSet aligned;
+  SetPlan plan;
+  SetRecord record;
+};
+
+}  // namespace alignd
