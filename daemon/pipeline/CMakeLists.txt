@@ -7,7 +7,15 @@ add_library(alignd::pairing ALIAS alignd_pairing)
 target_link_libraries(alignd_pairing PUBLIC alignd::core)
 alignd_set_warnings(alignd_pairing)
 
+# The disparity planner: every set's plan (maps, disparity, its source), the
+# trackers that feed it and the map builder thread. Knows nothing of cameras
+# or storage.
+add_library(alignd_planner STATIC planner/disparity_planner.cpp)
+add_library(alignd::planner ALIAS alignd_planner)
+target_link_libraries(alignd_planner PUBLIC alignd::pairing alignd::align alignd::tracking spdlog::spdlog)
+alignd_set_warnings(alignd_planner)
+
 add_library(alignd_pipeline STATIC pipeline.cpp)
 add_library(alignd::pipeline ALIAS alignd_pipeline)
-target_link_libraries(alignd_pipeline PUBLIC alignd::pairing alignd::align alignd::tracking alignd::storage spdlog::spdlog)
+target_link_libraries(alignd_pipeline PUBLIC alignd::pairing alignd::planner alignd::align alignd::tracking alignd::storage spdlog::spdlog)
 alignd_set_warnings(alignd_pipeline)

@@ -11,6 +11,7 @@
 
 #include "daemon/core/clock.h"
 #include "daemon/core/realtime.h"
+#include "daemon/pipeline/stage_loop.h"
 
 namespace alignd {
 
@@ -103,14 +104,14 @@ class Pipeline::PairingStage final : public PairingOutput {
 Pipeline::Pipeline(PipelineOptions options, std::vector<std::unique_ptr<FrameSource>> sources,
                    const RigAligner& aligner, std::unique_ptr<MapSet> initialMaps,
                    DisparitySource initialSource, StorageOptions storage)
-    : options_(options),
+    : options_(std::move(options)),
       sources_(std::move(sources)),
       aligner_(aligner),
       storageOptions_(std::move(storage)),
       cameras_(static_cast<int>(sources_.size())),
-      maps_(std::move(initialMaps)) {
-  disparityPx_.store(maps_ ? maps_->disparityPx : 0.0);
-  disparitySource_.store(static_cast<int>(initialSource));
+      initialMaps_(std::move(initialMaps)),
+      initialSource_(initialSource),
+      initialDisparityPx_(initialMaps_ ? initialMaps_->disparityPx : 0.0) {
   for (int c = 0; c < cameras_; ++c) {
     unmatched_.push_back(std::make_unique<std::atomic<std::uint64_t>>(0));
   }
@@ -121,7 +122,6 @@ Pipeline::~Pipeline() {
     stop();
     (void)wait();
   }
-  if (MapSet* m = mailbox_.exchange(nullptr)) delete m;
 }
 
 Status Pipeline::start() {
@@ -130,7 +130,7 @@ Status Pipeline::start() {
     return Status::error("pipeline: needs 2 to " + std::to_string(kMaxCameras) + " cameras, got " +
                          std::to_string(cameras_));
   }
-  if (!maps_ || static_cast<int>(maps_->maps.size()) != cameras_) {
+  if (!initialMaps_ || static_cast<int>(initialMaps_->maps.size()) != cameras_) {
     return Status::error("pipeline: the maps do not match the number of cameras");
   }
   const int type = sources_[0]->frameType();
@@ -141,31 +141,57 @@ Status Pipeline::start() {
                            "): image size/depth differs from camera 0");
     }
   }
-
-  if (Status s = prepareMaps(*maps_); !s) return s;
   if (options_.quality.enabled) {
     if (Status s = validateQualityOptions(options_.quality); !s) return s;
   }
-  if (options_.trackDisparity) {
-    if (Status s = validateTrackerOptions(options_.tracker); !s) return s;
-  }
-  if (!options_.recordedSets.empty() && options_.trackDisparity) {
-    return Status::error(
-        "pipeline: recorded disparities and disparity tracking exclude each other");
-  }
-  recordedMaps_.reserve(kRecordedMapCache);
-
+  PlannerOptions plannerOptions{options_.remapper, options_.trackDisparity, options_.tracker,
+                                options_.recordedSets};
+  auto planner =
+      DisparityPlanner::create(std::move(plannerOptions), aligner_, std::move(initialMaps_),
+                               initialSource_, aligner_.outputSize(), type);
+  if (!planner) return planner.status();
+  planner_ = std::move(planner).value();
+  if (Status s = allocateFramePath(rawSize, type); !s) return s;
   std::int64_t period = 0;
-  for (const auto& s : sources_) period = std::max(period, s->framePeriodNs());
+  for (const auto& src : sources_) period = std::max(period, src->framePeriodNs());
   if (period <= 0) period = 200'000'000;  // 5 FPS
-  PairingOptions pairing;
-  pairing.cameras = cameras_;
-  pairing.toleranceNs = options_.pairingToleranceNs > 0 ? options_.pairingToleranceNs : period / 4;
+  pairing_.cameras = cameras_;
+  pairing_.toleranceNs = options_.pairingToleranceNs > 0 ? options_.pairingToleranceNs : period / 4;
   if (options_.overflow == OverflowPolicy::kDropNewest) {
-    pairing.maxWaitNs = options_.pairingMaxWaitNs > 0 ? options_.pairingMaxWaitNs : 2 * period;
+    pairing_.maxWaitNs = options_.pairingMaxWaitNs > 0 ? options_.pairingMaxWaitNs : 2 * period;
   }
 
-  // Allocate (and pre-fault) everything the frame path uses, once.
+  auto session = SessionWriter::open(storageOptions_);
+  if (!session) return session.status();
+  session_ = std::move(session).value();
+  {
+    std::lock_guard lock(sessionInfoMutex_);
+    sessionDir_ = session_->sessionDir().string();
+  }
+
+  startedMonoNs_ = monotonicNs();
+  state_ = State::kRunning;
+  planner_->start();
+  writerThread_ = std::thread([this] { writerLoop(); });
+  qualityThread_ = std::thread([this] { qualityLoop(); });
+  alignThread_ = std::thread([this] { alignLoop(); });
+  pairingThread_ = std::thread([this] { pairingLoop(); });
+
+  // Start the sources last; unwind the ones already started if one fails.
+  for (int c = 0; c < cameras_; ++c) {
+    Status s = sources_[c]->start(*sinks_[c]);
+    if (!s) {
+      for (int k = c - 1; k >= 0; --k) sources_[k]->stop();
+      stop();
+      (void)wait();
+      return Status::error("camera " + std::to_string(c) + ": " + s.message());
+    }
+  }
+  return Status::ok();
+}
+
+// Allocates (and pre-faults) everything the frame path uses, once.
+Status Pipeline::allocateFramePath(cv::Size rawSize, int type) {
   const cv::Size outSize = aligner_.outputSize();
   for (int c = 0; c < cameras_; ++c) {
     // storage.raw: each aligned set keeps its raw frames until written, so the
@@ -180,89 +206,50 @@ Status Pipeline::start() {
   }
   pairQueue_ =
       std::make_unique<SpscQueue<FrameSet>>(options_.queueDepth, options_.overflow, &alignWake_);
-  qualityQueue_ = std::make_unique<SpscQueue<AlignedSet>>(options_.queueDepth, options_.overflow,
-                                                          &qualityWake_);
+  qualityQueue_ =
+      std::make_unique<SpscQueue<SetItem>>(options_.queueDepth, options_.overflow, &qualityWake_);
   writeQueue_ =
-      std::make_unique<SpscQueue<AlignedSet>>(options_.queueDepth, options_.overflow, &writerWake_);
-  // Quality meters and trackers, one per other camera, sized for the aligned
-  // images once: measuring allocates nothing.
+      std::make_unique<SpscQueue<SetItem>>(options_.queueDepth, options_.overflow, &writerWake_);
+  // Quality meters, one per other camera, sized for the aligned images once:
+  // measuring allocates nothing.
+  if (!options_.quality.enabled) return Status::ok();
   for (int c = 1; c < cameras_; ++c) {
-    if (options_.quality.enabled) {
-      auto meter = SsimMeter::create(options_.quality, outSize, type);
-      if (!meter) return Status::error("quality: " + meter.message());
-      meters_.push_back(std::move(meter).value());
-    }
-    if (options_.trackDisparity) {
-      TrackerOptions trackerOptions = options_.tracker;
-      trackerOptions.focalBaselinePxM = aligner_.disparityForAltitude(1.0);  // f·B: rate limit
-      auto tracker = DisparityTracker::create(trackerOptions, outSize, type,
-                                              aligner_.alignedShiftPerPixel(c), maps_->disparityPx);
-      if (!tracker) return Status::error("tracker: " + tracker.message());
-      trackers_.push_back(std::move(tracker).value());
-    }
+    auto meter = SsimMeter::create(options_.quality, outSize, type);
+    if (!meter) return Status::error("quality: " + meter.message());
+    meters_.push_back(std::move(meter).value());
   }
-  if (options_.quality.enabled) {
-    qualitySummary_ = std::make_unique<QualitySummary>(options_.quality.summaryWindow,
-                                                       options_.quality.flagBelow);
-  }
-  tRequested_.store(maps_->disparityPx, std::memory_order_relaxed);
-  trackerBasePx_ = maps_->disparityPx;
-  trackerBaseSource_ = static_cast<DisparitySource>(disparitySource_.load());
-
-  auto session = SessionWriter::open(storageOptions_);
-  if (!session) return session.status();
-  session_ = std::move(session).value();
-  {
-    std::lock_guard lock(sessionInfoMutex_);
-    sessionDir_ = session_->sessionDir().string();
-  }
-
-  startedMonoNs_ = monotonicNs();
-  state_ = State::kRunning;
-  builderThread_ = std::thread([this] { mapBuilderLoop(); });
-  writerThread_ = std::thread([this] { writerLoop(); });
-  qualityThread_ = std::thread([this] { qualityLoop(); });
-  alignThread_ = std::thread([this] { alignLoop(); });
-  pairingThread_ = std::thread([this, pairing] {
-    pthread_setname_np(pthread_self(), "alignd-pairing");
-    applyRealtime(ThreadRole::kPairing);
-    FramePairer pairer(pairing);
-    PairingStage out(*this);
-    for (;;) {
-      const auto seen = pairingWake_.epoch();
-      bool any = false;
-      for (int c = 0; c < cameras_; ++c) {
-        Frame* f = nullptr;
-        while (captureQueues_[c]->tryPop(f)) {
-          pairer.add(f, out);
-          any = true;
-        }
-      }
-      if (any) continue;
-      if (sourcesStopped_.load(std::memory_order_acquire)) {
-        bool empty = true;
-        for (int c = 0; c < cameras_; ++c) empty = empty && captureQueues_[c]->depth() == 0;
-        if (empty) break;
-        continue;
-      }
-      pairingWake_.waitFor(seen, 100ms);
-    }
-    pairer.flush(out);
-    pairingDone_.store(true, std::memory_order_release);
-    alignWake_.notify();
-  });
-
-  // Start the sources last; unwind the ones already started if one fails.
-  for (int c = 0; c < cameras_; ++c) {
-    Status s = sources_[c]->start(*sinks_[c]);
-    if (!s) {
-      for (int k = c - 1; k >= 0; --k) sources_[k]->stop();
-      stop();
-      (void)wait();
-      return Status::error("camera " + std::to_string(c) + ": " + s.message());
-    }
-  }
+  qualitySummary_ =
+      std::make_unique<QualitySummary>(options_.quality.summaryWindow, options_.quality.flagBelow);
   return Status::ok();
+}
+
+void Pipeline::pairingLoop() {
+  pthread_setname_np(pthread_self(), "alignd-pairing");
+  applyRealtime(ThreadRole::kPairing);
+  FramePairer pairer(pairing_);
+  PairingStage out(*this);
+  for (;;) {
+    const auto seen = pairingWake_.epoch();
+    bool any = false;
+    for (int c = 0; c < cameras_; ++c) {
+      Frame* f = nullptr;
+      while (captureQueues_[c]->tryPop(f)) {
+        pairer.add(f, out);
+        any = true;
+      }
+    }
+    if (any) continue;
+    if (sourcesStopped_.load(std::memory_order_acquire)) {
+      bool empty = true;
+      for (int c = 0; c < cameras_; ++c) empty = empty && captureQueues_[c]->depth() == 0;
+      if (empty) break;
+      continue;
+    }
+    pairingWake_.waitFor(seen, 100ms);
+  }
+  pairer.flush(out);
+  pairingDone_.store(true, std::memory_order_release);
+  alignWake_.notify();
 }
 
 void Pipeline::onSourceEnded(int camera, const std::string& reason, bool error) {
@@ -305,12 +292,7 @@ RunOutcome Pipeline::wait() {
   if (alignThread_.joinable()) alignThread_.join();
   if (qualityThread_.joinable()) qualityThread_.join();
   if (writerThread_.joinable()) writerThread_.join();
-  {
-    std::lock_guard lock(builderMutex_);
-    builderStop_ = true;
-  }
-  builderCv_.notify_all();
-  if (builderThread_.joinable()) builderThread_.join();
+  if (planner_) planner_->stop();
   state_ = State::kFinished;
   std::lock_guard lock(endMutex_);
   return outcome_;
@@ -320,117 +302,89 @@ void Pipeline::alignLoop() {
   pthread_setname_np(pthread_self(), "alignd-align");
   applyRealtime(ThreadRole::kAlign);
   std::array<Frame*, kMaxCameras> out{};
-  for (;;) {
-    const auto seen = alignWake_.epoch();
-    FrameSet raw;
-    if (!pairQueue_->tryPop(raw)) {
-      if (pairingDone_.load(std::memory_order_acquire) && pairQueue_->depth() == 0) break;
-      alignWake_.waitFor(seen, 100ms);
-      continue;
-    }
-    // New maps are swapped in between sets, never during one.
-    if (MapSet* fresh = mailbox_.exchange(nullptr, std::memory_order_acq_rel)) {
-      MapSet* old = maps_.release();
-      maps_.reset(fresh);
-      disparityPx_.store(fresh->disparityPx, std::memory_order_relaxed);
-      disparitySource_.store(pendingSource_.load(std::memory_order_relaxed),
-                             std::memory_order_relaxed);
-      mapSwaps_.fetch_add(1, std::memory_order_relaxed);
-      MapSet* expected = nullptr;
-      if (!retired_.compare_exchange_strong(expected, old)) delete old;  // rare: builder behind
-      builderCv_.notify_one();
-    }
-    if (!options_.recordedSets.empty() && !useRecordedSet(raw)) {
-      for (int c = 0; c < raw.cameras; ++c) sinks_[c]->release(raw.frames[c]);
-      continue;
-    }
-    // One aligned buffer per camera; all or nothing.
-    bool ok = true;
-    for (int c = 0; c < raw.cameras; ++c) {
-      out[c] = nullptr;
-      for (;;) {
-        const auto seenFree = alignedFreed_.epoch();
-        out[c] = alignedPools_[c]->tryAcquire();
-        if (out[c] != nullptr || options_.overflow == OverflowPolicy::kDropNewest) break;
-        alignedFreed_.waitFor(seenFree, 20ms);
-      }
-      if (out[c] == nullptr) {
-        ok = false;
-        for (int k = 0; k < c; ++k) alignedPools_[k]->release(out[k]);
-        break;
-      }
-    }
-    if (!ok) {
-      setsNoAlignedBuffer_.fetch_add(1, std::memory_order_relaxed);
-      for (int c = 0; c < raw.cameras; ++c) sinks_[c]->release(raw.frames[c]);
-      continue;
-    }
-    const std::int64_t t0 = monotonicNs();
-    for (int c = 0; c < raw.cameras; ++c) {
-      maps_->maps[c].apply(raw.frames[c]->image, out[c]->image);
-      out[c]->info = raw.frames[c]->info;
-    }
-    const std::int64_t t1 = monotonicNs();
-    const bool keepRaw = storageOptions_.rawEnabled;
-    if (!keepRaw) {
-      for (int c = 0; c < raw.cameras; ++c) sinks_[c]->release(raw.frames[c]);
-    }
-
-    FrameSet aligned = raw;
-    for (int c = 0; c < raw.cameras; ++c) aligned.frames[c] = out[c];
-    aligned.disparityPx = maps_->disparityPx;
-    aligned.disparitySource =
-        static_cast<DisparitySource>(disparitySource_.load(std::memory_order_relaxed));
-    aligned.alignNs = t1 - t0;
-    alignTime_.add(t1 - t0);
-    setsAligned_.fetch_add(1, std::memory_order_relaxed);
-    const AlignedSet item{aligned, maps_->validOverlap, std::numeric_limits<double>::quiet_NaN(),
-                          false, keepRaw ? raw : FrameSet{}};
-    if (qualityQueue_->push(item) != SpscQueue<AlignedSet>::PushResult::kPushed) {
-      setsNotStored_.fetch_add(1, std::memory_order_relaxed);
-      releaseAligned(aligned);
-      releaseRaw(item.raw);
-    }
-  }
+  runStage(*pairQueue_, alignWake_, pairingDone_, [&](FrameSet& raw) { alignSet(raw, out); });
   alignDone_.store(true, std::memory_order_release);
   qualityWake_.notify();
 }
 
-void Pipeline::qualityLoop() {
-  pthread_setname_np(pthread_self(), "alignd-quality");
-  for (;;) {
-    const auto seen = qualityWake_.epoch();
-    AlignedSet item;
-    if (!qualityQueue_->tryPop(item)) {
-      if (alignDone_.load(std::memory_order_acquire) && qualityQueue_->depth() == 0) break;
-      qualityWake_.waitFor(seen, 100ms);
-      continue;
+// One aligned buffer per camera; all or nothing.
+bool Pipeline::acquireAligned(int cameras, std::array<Frame*, kMaxCameras>& out) {
+  for (int c = 0; c < cameras; ++c) {
+    out[c] = nullptr;
+    for (;;) {
+      const auto seenFree = alignedFreed_.epoch();
+      out[c] = alignedPools_[c]->tryAcquire();
+      if (out[c] != nullptr || options_.overflow == OverflowPolicy::kDropNewest) break;
+      alignedFreed_.waitFor(seenFree, 20ms);
     }
-    const FrameSet& set = item.set;
-    // A disparity from elsewhere (control socket, altitude): track on from there.
-    if (set.disparitySource != DisparitySource::kTracked &&
-        (set.disparityPx != trackerBasePx_ || set.disparitySource != trackerBaseSource_)) {
-      for (auto& t : trackers_) t.reset(set.disparityPx);
-      tRequested_.store(set.disparityPx, std::memory_order_relaxed);
-    }
-    trackerBasePx_ = set.disparityPx;
-    trackerBaseSource_ = set.disparitySource;
-    measureQuality(set, item.overlap, &item.ssim, &item.flagged);
-    trackDisparity(set, item.overlap);
-    if (writeQueue_->push(item) != SpscQueue<AlignedSet>::PushResult::kPushed) {
-      setsNotStored_.fetch_add(1, std::memory_order_relaxed);
-      releaseAligned(set);
-      releaseRaw(item.raw);
+    if (out[c] == nullptr) {
+      for (int k = 0; k < c; ++k) alignedPools_[k]->release(out[k]);
+      return false;
     }
   }
+  return true;
+}
+
+void Pipeline::alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out) {
+  SetItem item;
+  std::string why;
+  if (!planner_->plan(raw, item.plan, &why)) {
+    failRun(why);
+    releaseRaw(raw);
+    return;
+  }
+  if (!acquireAligned(raw.cameras, out)) {
+    setsNoAlignedBuffer_.fetch_add(1, std::memory_order_relaxed);
+    releaseRaw(raw);
+    return;
+  }
+  const MapSet& maps = *item.plan.maps;
+  const std::int64_t t0 = monotonicNs();
+  for (int c = 0; c < raw.cameras; ++c) {
+    maps.maps[c].apply(raw.frames[c]->image, out[c]->image);
+    out[c]->info = raw.frames[c]->info;
+  }
+  const std::int64_t t1 = monotonicNs();
+  item.aligned = raw;
+  for (int c = 0; c < raw.cameras; ++c) item.aligned.frames[c] = out[c];
+  item.record.disparityPx = item.plan.disparityPx();
+  item.record.disparitySource = item.plan.source;
+  item.record.alignNs = t1 - t0;
+  item.aligned.disparityPx = item.record.disparityPx;
+  item.aligned.disparitySource = item.record.disparitySource;
+  item.aligned.alignNs = item.record.alignNs;
+  if (storageOptions_.rawEnabled) {
+    item.raw = raw;
+  } else {
+    releaseRaw(raw);
+  }
+  alignTime_.add(t1 - t0);
+  setsAligned_.fetch_add(1, std::memory_order_relaxed);
+  forward(*qualityQueue_, std::move(item));
+}
+
+void Pipeline::forward(SpscQueue<SetItem>& queue, SetItem&& item) {
+  const FrameSet aligned = item.aligned;
+  const FrameSet raw = item.raw;
+  if (queue.push(std::move(item)) != SpscQueue<SetItem>::PushResult::kPushed) {
+    setsNotStored_.fetch_add(1, std::memory_order_relaxed);
+    releaseAligned(aligned);
+    releaseRaw(raw);
+  }
+}
+
+void Pipeline::qualityLoop() {
+  pthread_setname_np(pthread_self(), "alignd-quality");
+  runStage(*qualityQueue_, qualityWake_, alignDone_, [&](SetItem& item) {
+    measureQuality(item.aligned, item.plan.maps->validOverlap, item.record);
+    planner_->observe(item.aligned, item.plan);
+    forward(*writeQueue_, std::move(item));
+  });
   qualityDone_.store(true, std::memory_order_release);
   writerWake_.notify();
 }
 
-void Pipeline::measureQuality(const FrameSet& aligned, const cv::Rect& overlap, double* ssim,
-                              bool* flagged) {
-  *ssim = std::numeric_limits<double>::quiet_NaN();
-  *flagged = false;
+void Pipeline::measureQuality(const FrameSet& aligned, const cv::Rect& overlap, SetRecord& record) {
   if (meters_.empty()) return;
   const std::int64_t t0 = monotonicNs();
   // The set scores what its worst camera scores.
@@ -446,8 +400,8 @@ void Pipeline::measureQuality(const FrameSet& aligned, const cv::Rect& overlap, 
   }
   qualityTime_.add(monotonicNs() - t0);
   if (std::isnan(worst)) return;
-  *ssim = worst;
-  *flagged = meters_[0].flagged(worst);
+  record.ssim = worst;
+  record.lowQuality = meters_[0].flagged(worst);
   qualitySummary_->push(worst);
   const QualityStats q = qualitySummary_->stats();
   qLast_.store(q.last, std::memory_order_relaxed);
@@ -456,59 +410,6 @@ void Pipeline::measureQuality(const FrameSet& aligned, const cv::Rect& overlap, 
   qWindowCount_.store(q.windowCount, std::memory_order_relaxed);
   qFlagged_.store(q.flagged, std::memory_order_relaxed);
   qCount_.store(q.count, std::memory_order_relaxed);
-}
-
-void Pipeline::trackDisparity(const FrameSet& aligned, const cv::Rect& overlap) {
-  if (trackers_.empty()) return;
-  const double inUse = aligned.disparityPx;  // of the maps that made the set
-  const std::int64_t ts = aligned.frames[0]->info.timestampNs != 0
-                              ? aligned.frames[0]->info.timestampNs
-                              : aligned.firstCaptureMonoNs;
-  // The first set made with the maps last asked for: how long they took to
-  // come into use, which is how far ahead the next request predicts.
-  if (swapPending_ && std::fabs(inUse - swapPendingPx_) < 1e-9) {
-    swapPending_ = false;
-    for (DisparityTracker& tracker : trackers_) tracker.observeSwapLatency(ts - swapPendingTs_);
-    tSwapLatencyMs_.store(trackers_[0].swapLatencyS() * 1e3, std::memory_order_relaxed);
-  }
-  if (!trackers_[0].due(aligned.seq)) return;
-  const std::int64_t t0 = monotonicNs();
-  bool changed = false;
-  std::array<double, kMaxCameras> ready{};
-  int readyCount = 0;
-  for (int c = 1; c < aligned.cameras; ++c) {
-    DisparityTracker& tracker = trackers_[static_cast<std::size_t>(c - 1)];
-    const DisparityTracker::Update u =
-        tracker.update(aligned.frames[0]->image, aligned.frames[c]->image, overlap, inUse, ts);
-    tMeasurements_.fetch_add(1, std::memory_order_relaxed);
-    if (u.measurement.valid) tValid_.fetch_add(1, std::memory_order_relaxed);
-    if (u.inlier) tInliers_.fetch_add(1, std::memory_order_relaxed);
-    if (c == 1) {
-      if (u.measurement.valid) {
-        tMeasured_.store(u.measurement.disparityPx, std::memory_order_relaxed);
-      }
-      tGroundTiles_.store(u.measurement.groundTiles, std::memory_order_relaxed);
-      tReady_.store(u.filterReady, std::memory_order_relaxed);
-      if (u.filterReady) tFiltered_.store(u.filteredPx, std::memory_order_relaxed);
-    }
-    changed = changed || u.changed;
-    if (u.filterReady) ready[static_cast<std::size_t>(readyCount++)] = u.filteredPx;
-  }
-  trackerTime_.add(monotonicNs() - t0);
-  if (!changed || readyCount == 0) return;
-  // One scalar aligns the whole rig: the median of the cameras' estimates.
-  auto mid = ready.begin() + readyCount / 2;
-  std::nth_element(ready.begin(), mid, ready.begin() + readyCount);
-  const double px = *mid;
-  // Rare (a move beyond the threshold); the builder holds its mutex only to
-  // take the request, never while it builds.
-  if (setDisparity(px, DisparitySource::kTracked)) {
-    tChanges_.fetch_add(1, std::memory_order_relaxed);
-    tRequested_.store(px, std::memory_order_relaxed);
-    swapPending_ = true;  // a later request replaces an earlier one not yet in use
-    swapPendingPx_ = px;
-    swapPendingTs_ = ts;
-  }
 }
 
 void Pipeline::releaseAligned(const FrameSet& set) {
@@ -531,170 +432,75 @@ void Pipeline::failRun(const std::string& reason) {
   stop();
 }
 
-bool Pipeline::useRecordedSet(FrameSet& raw) {
-  const std::uint64_t k = raw.frames[0]->info.sequence;
-  for (int c = 1; c < raw.cameras; ++c) {
-    if (raw.frames[c]->info.sequence != k) {
-      failRun("re-alignment: frame " + std::to_string(k) + " of camera 0 was paired with frame " +
-              std::to_string(raw.frames[c]->info.sequence) + " of camera " + std::to_string(c) +
-              "; the recorded sets are rows of the same number");
-      return false;
-    }
-  }
-  if (k >= options_.recordedSets.size()) {
-    failRun("re-alignment: frame " + std::to_string(k) + " has no recorded set (" +
-            std::to_string(options_.recordedSets.size()) + " recorded)");
-    return false;
-  }
-  const PipelineOptions::RecordedSet& r = options_.recordedSets[k];
-  raw.seq = r.seq;
-  disparitySource_.store(static_cast<int>(r.source), std::memory_order_relaxed);
-  if (maps_->disparityPx == r.disparityPx) return true;
-  std::unique_ptr<MapSet> next;
-  for (auto& cached : recordedMaps_) {
-    if (cached->disparityPx == r.disparityPx) {
-      next = std::move(cached);
-      cached = std::move(maps_);
-      break;
-    }
-  }
-  if (!next) {
-    next = aligner_.buildMaps(r.disparityPx);
-    if (!next || !prepareMaps(*next)) {
-      failRun("re-alignment: cannot build maps for the recorded disparity " +
-              std::to_string(r.disparityPx) + " px of set " + std::to_string(r.seq));
-      return false;
-    }
-    if (recordedMaps_.size() == kRecordedMapCache) recordedMaps_.erase(recordedMaps_.begin());
-    recordedMaps_.push_back(std::move(maps_));
-  }
-  maps_ = std::move(next);
-  disparityPx_.store(maps_->disparityPx, std::memory_order_relaxed);
-  mapSwaps_.fetch_add(1, std::memory_order_relaxed);
-  return true;
-}
-
 void Pipeline::writerLoop() {
   pthread_setname_np(pthread_self(), "alignd-writer");
   applyRealtime(ThreadRole::kWriter);
-  std::uint64_t errorsSinceLog = 0;
-  std::int64_t lastErrorLogNs = 0;
-  for (;;) {
-    const auto seen = writerWake_.epoch();
-    AlignedSet item;
-    if (!writeQueue_->tryPop(item)) {
-      if (qualityDone_.load(std::memory_order_acquire) && writeQueue_->depth() == 0) break;
-      writerWake_.waitFor(seen, 100ms);
-      continue;
-    }
-    const FrameSet& set = item.set;
-    if (newSessionRequested_.exchange(false)) {
-      (void)session_->close();
-      auto next = SessionWriter::open(storageOptions_);
-      if (next) {
-        session_ = std::move(next).value();
-        const std::string dir = session_->sessionDir().string();
-        {
-          std::lock_guard lock(sessionInfoMutex_);
-          sessionDir_ = dir;
-        }
-        spdlog::info("new session {}", dir);
-        if (sessionOpened_) sessionOpened_(dir);  // outside the lock: file I/O
-      } else {
-        spdlog::error("cannot open a new session: {}", next.message());
-      }
-    }
+  runStage(*writeQueue_, writerWake_, qualityDone_, [&](SetItem& item) {
+    if (newSessionRequested_.exchange(false)) switchSession();
     if (paused_.load(std::memory_order_relaxed)) {
       setsNotStored_.fetch_add(1, std::memory_order_relaxed);
-      releaseAligned(set);
-      releaseRaw(item.raw);
-      continue;
-    }
-    if (options_.injectWriteDelayMs > 0) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(options_.injectWriteDelayMs));
-    }
-    const StorageCounters before = session_->counters();
-    const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
-    Status s = std::isnan(item.ssim) ? session_->write(set, std::nullopt, false, raw)
-                                     : session_->write(set, item.ssim, item.flagged, raw);
-    const StorageCounters& after = session_->counters();
-    // Deltas: the writer's counters start again with each session.
-    bytesWritten_.fetch_add(after.bytesWritten - before.bytesWritten, std::memory_order_relaxed);
-    writeErrors_.fetch_add(after.writeErrors - before.writeErrors, std::memory_order_relaxed);
-    fullEvents_.fetch_add(after.fullEvents - before.fullEvents, std::memory_order_relaxed);
-    freeBytes_.store(after.freeBytes, std::memory_order_relaxed);
-    storageState_.store(static_cast<int>(session_->state()), std::memory_order_relaxed);
-    if (s) {
-      setsWritten_.fetch_add(1, std::memory_order_relaxed);
-      latency_.add(monotonicNs() - set.firstCaptureMonoNs);
     } else {
-      setsNotStored_.fetch_add(1, std::memory_order_relaxed);
-      ++errorsSinceLog;
-      const std::int64_t now = monotonicNs();
-      // One line per interval with a count, never one line per frame.
-      if (now - lastErrorLogNs > 5'000'000'000) {
-        spdlog::error("storage: {} set(s) not written in the last interval: {}", errorsSinceLog,
-                      s.message());
-        errorsSinceLog = 0;
-        lastErrorLogNs = now;
+      if (options_.injectWriteDelayMs > 0) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(options_.injectWriteDelayMs));
       }
-      std::lock_guard lock(sessionInfoMutex_);
-      lastStorageError_ = s.message();
+      writeSet(item);
     }
-    releaseAligned(set);
+    releaseAligned(item.aligned);
     releaseRaw(item.raw);
-  }
+  });
   Status s = session_->close();
   if (!s) spdlog::error("storage: closing the session: {}", s.message());
 }
 
-Status Pipeline::prepareMaps(MapSet& maps) const {
-  const int type = sources_[0]->frameType();
-  for (std::size_t c = 0; c < maps.maps.size(); ++c) {
-    if (Status s = maps.maps[c].useRemapper(options_.remapper, type); !s) {
-      return Status::error("remapper '" + options_.remapper + "': " + s.message());
-    }
+void Pipeline::switchSession() {
+  (void)session_->close();
+  auto next = SessionWriter::open(storageOptions_);
+  if (!next) {
+    spdlog::error("cannot open a new session: {}", next.message());
+    return;
   }
-  return Status::ok();
+  session_ = std::move(next).value();
+  const std::string dir = session_->sessionDir().string();
+  {
+    std::lock_guard lock(sessionInfoMutex_);
+    sessionDir_ = dir;
+  }
+  spdlog::info("new session {}", dir);
+  if (sessionOpened_) sessionOpened_(dir);  // outside the lock: file I/O
 }
 
-void Pipeline::mapBuilderLoop() {
-  pthread_setname_np(pthread_self(), "alignd-maps");
-  std::unique_lock lock(builderMutex_);
-  for (;;) {
-    builderCv_.wait_for(lock, 1s, [&] {
-      return builderStop_ || builderRequest_.has_value() || retired_.load() != nullptr;
-    });
-    if (MapSet* old = retired_.exchange(nullptr)) delete old;
-    if (builderStop_) break;
-    if (!builderRequest_) continue;
-    const auto [px, source] = *builderRequest_;
-    builderRequest_.reset();
-    lock.unlock();
-    auto maps = aligner_.buildMaps(px);
-    if (Status s = prepareMaps(*maps); !s) {
-      // Cannot happen for maps start() accepted; keep the maps in use.
-      spdlog::error("maps for disparity {:.3f} px not used: {}", px, s.message());
-      lock.lock();
-      continue;
-    }
-    pendingSource_.store(static_cast<int>(source), std::memory_order_relaxed);
-    // A map the align thread has not picked up yet is superseded.
-    if (MapSet* stale = mailbox_.exchange(maps.release(), std::memory_order_acq_rel)) delete stale;
-    lock.lock();
+void Pipeline::writeSet(const SetItem& item) {
+  const StorageCounters before = session_->counters();
+  Status s = session_->write(item);
+  const StorageCounters& after = session_->counters();
+  // Deltas: the writer's counters start again with each session.
+  bytesWritten_.fetch_add(after.bytesWritten - before.bytesWritten, std::memory_order_relaxed);
+  writeErrors_.fetch_add(after.writeErrors - before.writeErrors, std::memory_order_relaxed);
+  fullEvents_.fetch_add(after.fullEvents - before.fullEvents, std::memory_order_relaxed);
+  freeBytes_.store(after.freeBytes, std::memory_order_relaxed);
+  storageState_.store(static_cast<int>(session_->state()), std::memory_order_relaxed);
+  if (s) {
+    setsWritten_.fetch_add(1, std::memory_order_relaxed);
+    latency_.add(monotonicNs() - item.aligned.firstCaptureMonoNs);
+    return;
   }
+  setsNotStored_.fetch_add(1, std::memory_order_relaxed);
+  ++errorsSinceLog_;
+  const std::int64_t now = monotonicNs();
+  // One line per interval with a count, never one line per frame.
+  if (now - lastErrorLogNs_ > 5'000'000'000) {
+    spdlog::error("storage: {} set(s) not written in the last interval: {}", errorsSinceLog_,
+                  s.message());
+    errorsSinceLog_ = 0;
+    lastErrorLogNs_ = now;
+  }
+  std::lock_guard lock(sessionInfoMutex_);
+  lastStorageError_ = s.message();
 }
 
 Status Pipeline::setDisparity(double disparityPx, DisparitySource source) {
-  if (!(disparityPx > -1000.0 && disparityPx < 1000.0)) {
-    return Status::error("disparity must be a finite number of pixels within +-1000");
-  }
-  {
-    std::lock_guard lock(builderMutex_);
-    builderRequest_ = std::make_pair(disparityPx, source);
-  }
-  builderCv_.notify_one();
-  return Status::ok();
+  if (!planner_) return Status::error("pipeline: not running");
+  return planner_->request(disparityPx, source);
 }
 
 void Pipeline::pauseRecording(bool paused) {
@@ -745,10 +551,10 @@ PipelineSnapshot Pipeline::snapshot() const {
     s.sessionDir = sessionDir_;
     s.lastStorageError = lastStorageError_;
   }
-  s.disparityPx = disparityPx_.load(std::memory_order_relaxed);
-  s.disparitySource =
-      static_cast<DisparitySource>(disparitySource_.load(std::memory_order_relaxed));
-  s.mapSwaps = mapSwaps_.load(std::memory_order_relaxed);
+  const PlannerStats plan = planner_ ? planner_->stats() : PlannerStats{};
+  s.disparityPx = planner_ ? plan.disparityPx : initialDisparityPx_;
+  s.disparitySource = planner_ ? plan.disparitySource : initialSource_;
+  s.mapSwaps = plan.mapSwaps;
   s.alignTime = alignTime_.summary();
   s.quality.enabled = options_.quality.enabled;
   s.quality.scale = options_.quality.downscale;
@@ -763,17 +569,17 @@ PipelineSnapshot Pipeline::snapshot() const {
   s.quality.cost = qualityTime_.summary();
   s.tracker.enabled = options_.trackDisparity;
   s.tracker.everyNFrames = options_.tracker.everyNFrames;
-  s.tracker.measurements = tMeasurements_.load(std::memory_order_relaxed);
-  s.tracker.valid = tValid_.load(std::memory_order_relaxed);
-  s.tracker.inliers = tInliers_.load(std::memory_order_relaxed);
-  s.tracker.changes = tChanges_.load(std::memory_order_relaxed);
-  s.tracker.filterReady = tReady_.load(std::memory_order_relaxed);
-  s.tracker.filteredPx = tFiltered_.load(std::memory_order_relaxed);
-  s.tracker.lastMeasuredPx = tMeasured_.load(std::memory_order_relaxed);
-  s.tracker.lastGroundTiles = tGroundTiles_.load(std::memory_order_relaxed);
-  s.tracker.requestedPx = tRequested_.load(std::memory_order_relaxed);
-  s.tracker.swapLatencyMs = tSwapLatencyMs_.load(std::memory_order_relaxed);
-  s.tracker.cost = trackerTime_.summary();
+  s.tracker.measurements = plan.measurements;
+  s.tracker.valid = plan.valid;
+  s.tracker.inliers = plan.inliers;
+  s.tracker.changes = plan.changes;
+  s.tracker.filterReady = plan.filterReady;
+  s.tracker.filteredPx = plan.filteredPx;
+  s.tracker.lastMeasuredPx = plan.lastMeasuredPx;
+  s.tracker.lastGroundTiles = plan.lastGroundTiles;
+  s.tracker.requestedPx = plan.requestedPx;
+  s.tracker.swapLatencyMs = plan.swapLatencyMs;
+  s.tracker.cost = plan.cost;
   s.latency = latency_.summary();
   s.startedMonoNs = startedMonoNs_;
   return s;

@@ -1,5 +1,6 @@
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
@@ -16,11 +17,13 @@
 #include "daemon/align/rig_aligner.h"
 #include "daemon/core/frame_pool.h"
 #include "daemon/core/frame_set.h"
+#include "daemon/core/set_item.h"
 #include "daemon/core/spsc_queue.h"
 #include "daemon/core/status.h"
 #include "daemon/core/wakeup.h"
 #include "daemon/pipeline/frame_pairer.h"
 #include "daemon/pipeline/latency_window.h"
+#include "daemon/pipeline/planner/disparity_planner.h"
 #include "daemon/storage/session_writer.h"
 #include "drivers/frame_source.h"
 
@@ -64,14 +67,10 @@ struct PipelineOptions {
   // Re-alignment of a recorded session (`alignd replay --session`): one entry per
   // set, in the order the sources deliver them (set k is frame k of every
   // source). Set k keeps the recorded seq and is aligned with maps for exactly
-  // the recorded disparity, built on the align thread when first needed and
-  // cached by value (an offline run: no camera to stall). Empty: live disparity
-  // handling. Excludes trackDisparity.
-  struct RecordedSet {
-    std::uint64_t seq = 0;
-    double disparityPx = 0.0;
-    DisparitySource source = DisparitySource::kFixed;
-  };
+  // the recorded disparity, built ahead by the planner's map builder (the align
+  // thread waits for them: an offline run, no camera to stall). Empty: live
+  // disparity handling. Excludes trackDisparity.
+  using RecordedSet = alignd::RecordedSet;
   std::vector<RecordedSet> recordedSets;
   // Fault injection (`alignd replay --inject-write-delay-ms`): the writer
   // thread sleeps this long before each set, standing in for a slow storage
@@ -157,8 +156,8 @@ struct PipelineSnapshot {
 // The frame path: per-camera capture hand-off -> pairing -> align -> write.
 //
 //   source i --(SpscQueue, pool i)--> pairing thread --(SpscQueue<FrameSet>)-->
-//   align thread --(SpscQueue<AlignedSet>, aligned pools)--> quality thread
-//   --(SpscQueue<AlignedSet>)--> writer thread
+//   align thread --(SpscQueue<SetItem>, aligned pools)--> quality thread
+//   --(SpscQueue<SetItem>)--> writer thread
 //
 // The quality thread scores each aligned set (SSIM) and runs the disparity
 // tracker on it; it has a stage of its own because both cost several times
@@ -168,9 +167,11 @@ struct PipelineSnapshot {
 // Frames come from fixed pools allocated in start() (one raw pool per camera,
 // one aligned pool per camera); queues are bounded and each has an overflow
 // policy and counters. In steady state nothing on this path allocates or locks.
-// New maps (a disparity change) are built on a map-builder thread and handed
-// to the align thread through a one-slot lock-free mailbox; the align thread
-// swaps them in between sets.
+// Every set travels as one SetItem (raw frames, aligned frames, plan, record).
+// The DisparityPlanner decides each set's plan on the align thread and is fed
+// the aligned sets on the quality thread; it builds new maps on a thread of its
+// own, and a set keeps the maps of its plan however many swaps happen behind it.
+// The writer writes each set's index row from its record.
 //
 // State machine: created -> start() -> running -> (a source ends, or stop())
 // -> draining -> finished (wait() returns). Calls out of state return an error.
@@ -217,23 +218,23 @@ class Pipeline {
 
   void pairingLoop();
   void alignLoop();
+  void alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out);
+  bool acquireAligned(int cameras, std::array<Frame*, kMaxCameras>& out);
   void qualityLoop();
   void writerLoop();
-  void mapBuilderLoop();
+  void writeSet(const SetItem& item);
+  void switchSession();
   void onSourceEnded(int camera, const std::string& reason, bool error);
+  // Hands `item` to the next stage, or counts it as not stored and returns its frames.
+  void forward(SpscQueue<SetItem>& queue, SetItem&& item);
   void releaseAligned(const FrameSet& set);
   // The raw frames an aligned set keeps for storage.raw (none when raw.cameras == 0).
   void releaseRaw(const FrameSet& raw);
-  // recordedSets: gives `raw` its recorded seq and maps_ its recorded disparity;
-  // false (the run is failed) when the set does not match the recording.
-  bool useRecordedSet(FrameSet& raw);
   // Ends the run with an error (outcome sourceError) from a stage thread.
   void failRun(const std::string& reason);
-  // Quality and tracking on the quality thread, on one aligned set.
-  void measureQuality(const FrameSet& aligned, const cv::Rect& overlap, double* ssim,
-                      bool* flagged);
-  void trackDisparity(const FrameSet& aligned, const cv::Rect& overlap);
-  Status prepareMaps(MapSet& maps) const;
+  // Quality on the quality thread, on one aligned set: its record's ssim and flag.
+  void measureQuality(const FrameSet& aligned, const cv::Rect& overlap, SetRecord& record);
+  Status allocateFramePath(cv::Size rawSize, int type);
 
   enum class State { kCreated, kRunning, kFinished };
 
@@ -244,45 +245,27 @@ class Pipeline {
   int cameras_;
   State state_ = State::kCreated;
 
+  // Decides every set's plan; every SetItem's maps come from it, so it is
+  // declared before (destroyed after) the queues and stages that hold them.
+  std::unique_ptr<DisparityPlanner> planner_;
+  std::unique_ptr<MapSet> initialMaps_;  // until start() gives them to the planner
+  DisparitySource initialSource_;
+  double initialDisparityPx_ = 0.0;
+  PairingOptions pairing_;  // from the sources' frame period, in start()
+
   // Pools and queues (sized in start()).
   std::vector<std::unique_ptr<FramePool>> rawPools_;
   std::vector<std::unique_ptr<FramePool>> alignedPools_;
   std::vector<std::unique_ptr<SpscQueue<Frame*>>> captureQueues_;
   std::unique_ptr<SpscQueue<FrameSet>> pairQueue_;
-  // An aligned set on its way to the writer, with its quality score.
-  struct AlignedSet {
-    FrameSet set;
-    cv::Rect overlap;   // the valid overlap of the maps that made it
-    double ssim = 0.0;  // NaN: not measured
-    bool flagged = false;
-    FrameSet raw;  // storage.raw: the frames it was aligned from, kept until written
-  };
-  std::unique_ptr<SpscQueue<AlignedSet>> qualityQueue_;
-  std::unique_ptr<SpscQueue<AlignedSet>> writeQueue_;
+  std::unique_ptr<SpscQueue<SetItem>> qualityQueue_;
+  std::unique_ptr<SpscQueue<SetItem>> writeQueue_;
   std::vector<std::unique_ptr<CameraSink>> sinks_;
   Wakeup pairingWake_;
   Wakeup alignWake_;
   Wakeup qualityWake_;
   Wakeup writerWake_;
   Wakeup alignedFreed_;  // an aligned frame went back to its pool
-
-  // Maps: owned by the align thread once running; new ones arrive via mailbox_.
-  std::unique_ptr<MapSet> maps_;
-  std::atomic<MapSet*> mailbox_{nullptr};  // builder -> align (one slot)
-  std::atomic<MapSet*> retired_{nullptr};  // align -> builder, to free off the frame path
-  std::atomic<double> disparityPx_{0.0};
-  std::atomic<int> disparitySource_{0};
-  std::atomic<int> pendingSource_{0};  // source of the map in the mailbox
-  std::atomic<std::uint64_t> mapSwaps_{0};
-  // recordedSets: maps of earlier disparities (align thread only).
-  static constexpr std::size_t kRecordedMapCache = 4;
-  std::vector<std::unique_ptr<MapSet>> recordedMaps_;
-
-  // Map-builder requests (control path, not the frame path: a mutex is fine).
-  std::mutex builderMutex_;
-  std::condition_variable builderCv_;
-  std::optional<std::pair<double, DisparitySource>> builderRequest_;
-  bool builderStop_ = false;
 
   // Storage (writer thread only, except the atomics).
   std::unique_ptr<SessionWriter> session_;
@@ -292,6 +275,8 @@ class Pipeline {
   std::string sessionDir_;
   std::string lastStorageError_;
   std::function<void(const std::string&)> sessionOpened_;
+  std::uint64_t errorsSinceLog_ = 0;  // failed sets since the last error line
+  std::int64_t lastErrorLogNs_ = 0;
 
   // Stage lifecycle.
   std::atomic<bool> stopRequested_{false};
@@ -303,7 +288,7 @@ class Pipeline {
   std::mutex endMutex_;
   std::condition_variable endCv_;
   RunOutcome outcome_;
-  std::thread pairingThread_, alignThread_, qualityThread_, writerThread_, builderThread_;
+  std::thread pairingThread_, alignThread_, qualityThread_, writerThread_;
 
   // Counters.
   std::atomic<std::uint64_t> setsPaired_{0}, setsAligned_{0}, setsNoAlignedBuffer_{0};
@@ -313,28 +298,14 @@ class Pipeline {
   std::vector<std::unique_ptr<std::atomic<std::uint64_t>>> unmatched_;
   LatencyWindow alignTime_;
 
-  // Quality and tracking (quality thread only, except the atomics read by
-  // snapshot(); sized in start()).
-  std::vector<SsimMeter> meters_;           // one per other camera
-  std::vector<DisparityTracker> trackers_;  // one per other camera (trackDisparity)
+  // Quality (quality thread only, except the atomics read by snapshot(); sized
+  // in start()).
+  std::vector<SsimMeter> meters_;  // one per other camera
   std::unique_ptr<QualitySummary> qualitySummary_;
   std::atomic<double> qLast_{0.0}, qMean_{0.0}, qMin_{0.0};
   std::atomic<std::uint64_t> qCount_{0}, qFlagged_{0};
   std::atomic<int> qWindowCount_{0};
   LatencyWindow qualityTime_;
-  std::atomic<std::uint64_t> tMeasurements_{0}, tValid_{0}, tInliers_{0}, tChanges_{0};
-  std::atomic<bool> tReady_{false};
-  std::atomic<double> tFiltered_{0.0}, tMeasured_{0.0}, tRequested_{0.0};
-  std::atomic<double> tSwapLatencyMs_{-1.0};
-  // The tracked request whose maps have not been seen in a set yet (quality
-  // thread only): its disparity and the timestamp of the set it measured.
-  bool swapPending_ = false;
-  double swapPendingPx_ = 0.0;
-  std::int64_t swapPendingTs_ = 0;
-  std::atomic<int> tGroundTiles_{0};
-  LatencyWindow trackerTime_;
-  double trackerBasePx_ = 0.0;  // disparity of the last set the trackers saw
-  DisparitySource trackerBaseSource_ = DisparitySource::kFixed;
   LatencyWindow latency_;
   std::int64_t startedMonoNs_ = 0;
 };
