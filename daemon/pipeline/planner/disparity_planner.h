@@ -113,8 +113,6 @@ class DisparityPlanner {
   Status request(double disparityPx, DisparitySource source);
 
   PlannerStats stats() const;
-  // The valid overlap of the maps the run started with.
-  const MapSet& initialMaps() const { return *current_; }
   // Does a disparity from this source re-seed the trackers? (The policy above.)
   static bool reseedsTrackers(DisparitySource source) {
     return source != DisparitySource::kTracked;
