@@ -10,7 +10,7 @@ add_test(NAME fuzz_build COMMAND "${fuzz_script}" --build-dir "${fuzz_dir}" --bu
 # COST: started first by ctest -j, as its fuzz runs wait for it.
 set_tests_properties(fuzz_build PROPERTIES LABELS "fuzz" FIXTURES_SETUP fuzzers TIMEOUT 900
                      COST 90)
-foreach(target config calibration request)
+foreach(target config calibration request mavlink)
   add_test(NAME fuzz_${target}
            COMMAND "${fuzz_script}" --build-dir "${fuzz_dir}" --no-build
                    --time ${ALIGND_FUZZ_SECONDS} ${target})

@@ -77,3 +77,9 @@ alignd_fuzzer(request_fuzzer
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../request_fuzzer.cpp
           ${ALIGND_ROOT}/daemon/health/health_server.cpp
   LIBS nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
+
+alignd_fuzzer(mavlink_fuzzer
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/../mavlink_fuzzer.cpp
+          ${ALIGND_ROOT}/drivers/mavlink/mavlink_parser.cpp
+          ${ALIGND_ROOT}/daemon/telemetry/boot_clock.cpp
+          ${ALIGND_ROOT}/daemon/telemetry/pose_history.cpp)
