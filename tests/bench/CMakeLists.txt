@@ -21,3 +21,9 @@ alignd_set_warnings(bench_align)
 add_executable(bench_storage bench_storage.cpp)
 target_link_libraries(bench_storage PRIVATE alignd_bench_common alignd::storage)
 alignd_set_warnings(bench_storage)
+
+# MAVLink telemetry: parser throughput (datagrams, serial pieces), into the
+# pose history, a pose lookup, and the UDP transport thread's CPU per packet.
+add_executable(bench_mavlink bench_mavlink.cpp)
+target_link_libraries(bench_mavlink PRIVATE alignd::telemetry benchmark::benchmark)
+alignd_set_warnings(bench_mavlink)

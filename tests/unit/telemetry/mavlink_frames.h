@@ -17,8 +17,8 @@ class PayloadWriter {
   template <typename T>
   PayloadWriter& put(T value) {
     std::uint8_t b[sizeof(T)];
-    std::memcpy(b, &value, sizeof(T));  // the test hosts are little-endian
-    bytes.insert(bytes.end(), b, b + sizeof(T));
+    std::memcpy(b, &value, sizeof(T));            // the test hosts are little-endian
+    for (std::uint8_t x : b) bytes.push_back(x);  // not insert: see frame()
     return *this;
   }
   std::vector<std::uint8_t> bytes;
@@ -43,24 +43,25 @@ inline std::vector<std::uint8_t> frame(std::uint32_t id, std::vector<std::uint8_
   if (o.version == 2 && o.truncate) {
     while (payload.size() > 1 && payload.back() == 0) payload.pop_back();
   }
+  // Built byte by byte: GCC 12 at -O3 reports false -Warray-bounds and
+  // -Wstringop-overflow for vector inserts here.
   std::vector<std::uint8_t> f;
+  f.reserve(300);
+  const auto len = static_cast<std::uint8_t>(payload.size());
   if (o.version == 1) {
-    f = {0xFE,        static_cast<std::uint8_t>(payload.size()),
-         o.sequence,  o.system,
-         o.component, static_cast<std::uint8_t>(id)};
+    for (std::uint8_t b : {std::uint8_t{0xFE}, len, o.sequence, o.system, o.component,
+                           static_cast<std::uint8_t>(id)}) {
+      f.push_back(b);
+    }
   } else {
-    f = {0xFD,
-         static_cast<std::uint8_t>(payload.size()),
-         static_cast<std::uint8_t>((o.sign ? 1 : 0) | o.extraIncompat),
-         0,
-         o.sequence,
-         o.system,
-         o.component,
-         static_cast<std::uint8_t>(id),
-         static_cast<std::uint8_t>(id >> 8),
-         static_cast<std::uint8_t>(id >> 16)};
+    for (std::uint8_t b :
+         {std::uint8_t{0xFD}, len, static_cast<std::uint8_t>((o.sign ? 1 : 0) | o.extraIncompat),
+          std::uint8_t{0}, o.sequence, o.system, o.component, static_cast<std::uint8_t>(id),
+          static_cast<std::uint8_t>(id >> 8), static_cast<std::uint8_t>(id >> 16)}) {
+      f.push_back(b);
+    }
   }
-  f.insert(f.end(), payload.begin(), payload.end());
+  for (std::uint8_t b : payload) f.push_back(b);
   std::uint16_t crc = crcAccumulate({f.data() + 1, f.size() - 1}, kCrcInit);
   crc = crcAccumulate(extra, crc);
   f.push_back(static_cast<std::uint8_t>(crc));
@@ -126,7 +127,7 @@ inline std::vector<std::uint8_t> distancePayload(std::uint32_t bootMs, std::uint
 }
 
 inline void append(std::vector<std::uint8_t>& to, const std::vector<std::uint8_t>& bytes) {
-  to.insert(to.end(), bytes.begin(), bytes.end());
+  for (std::uint8_t b : bytes) to.push_back(b);
 }
 
 }  // namespace alignd::mavlink::test
