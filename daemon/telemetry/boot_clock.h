@@ -14,8 +14,9 @@ namespace alignd {
 // is never negative and arrives in bursts: a radio link buffers packets and
 // hands several over at once. The estimate is the smallest observation over a
 // sliding window of receipt times: the packet that waited least. Its error
-// is the least delay in the window (what no receiver can observe: the
-// samples then look older than they are by that much) plus the two clocks'
+// is the least delay in the window (what no receiver can observe: every
+// sample is placed that much later than it was taken, so a pose looked up at
+// a host time is the pose of that much earlier) plus the two clocks'
 // drift over the window (crystals differ by tens of ppm: 30 ppm over 20 s is
 // 0.6 ms). A boot time that goes back by more than a second is an autopilot
 // that rebooted: the window starts again.
