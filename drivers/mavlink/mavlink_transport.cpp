@@ -122,6 +122,7 @@ void Transport::openUdp() {
   if (fd_ < 0) throw std::runtime_error("telemetry: socket(): " + errnoText());
   const int one = 1;
   setsockopt(fd_, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+  setsockopt(fd_, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one);
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
   addr.sin_port = htons(static_cast<std::uint16_t>(endpoint_.port));
@@ -190,6 +191,29 @@ void Transport::stop() {
   closeAll();
 }
 
+ssize_t Transport::receiveDatagram(std::uint8_t* data, std::size_t size) {
+  // SO_RXQ_OVFL: each datagram carries the socket's running count of the
+  // datagrams the kernel dropped because the receive buffer was full.
+  iovec iov{data, size};
+  alignas(cmsghdr) char control[CMSG_SPACE(sizeof(std::uint32_t))];
+  msghdr msg{};
+  msg.msg_iov = &iov;
+  msg.msg_iovlen = 1;
+  msg.msg_control = control;
+  msg.msg_controllen = sizeof control;
+  const ssize_t n = recvmsg(fd_, &msg, 0);
+  if (n < 0) return n;
+  for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
+    if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL) {
+      std::uint32_t dropped = 0;
+      std::memcpy(&dropped, CMSG_DATA(c), sizeof dropped);
+      stats_.droppedDatagrams.store(dropped, std::memory_order_relaxed);
+    }
+  }
+  if (msg.msg_flags & MSG_TRUNC) stats_.readErrors.fetch_add(1, std::memory_order_relaxed);
+  return n;
+}
+
 void Transport::run(MessageSink* sink) {
   // One UDP datagram is at most 64 KiB; a serial read returns what the driver holds.
   std::array<std::uint8_t, 65536> buffer;
@@ -208,7 +232,9 @@ void Transport::run(MessageSink* sink) {
       continue;
     }
     for (;;) {
-      const ssize_t n = read(fd_, buffer.data(), buffer.size());
+      const ssize_t n = endpoint_.kind == Endpoint::Kind::kUdp
+                            ? receiveDatagram(buffer.data(), buffer.size())
+                            : read(fd_, buffer.data(), buffer.size());
       if (n <= 0) {
         if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) {
           stats_.readErrors.fetch_add(1, std::memory_order_relaxed);

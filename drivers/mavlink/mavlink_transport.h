@@ -1,5 +1,7 @@
 #pragma once
 
+#include <sys/types.h>
+
 #include <atomic>
 #include <cstdint>
 #include <string>
@@ -29,6 +31,9 @@ struct TransportStats {
   std::atomic<std::uint64_t> reads{0};         // datagrams or read() calls that returned data
   std::atomic<std::uint64_t> readErrors{0};    // failed reads (the loop goes on)
   std::atomic<std::int64_t> lastReceiptNs{0};  // CLOCK_MONOTONIC of the latest data, 0 before
+  // udp: datagrams the kernel dropped because the socket's receive buffer was
+  // full (SO_RXQ_OVFL, as of the latest datagram received).
+  std::atomic<std::uint64_t> droppedDatagrams{0};
 };
 
 // Reads MAVLink from an endpoint on a thread of its own and hands each message
@@ -60,6 +65,7 @@ class Transport {
 
  private:
   void run(MessageSink* sink);
+  ssize_t receiveDatagram(std::uint8_t* data, std::size_t size);
   void openUdp();
   void openSerial();
   void closeAll();

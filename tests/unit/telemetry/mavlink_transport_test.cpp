@@ -11,6 +11,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -101,6 +102,49 @@ TEST(MavlinkTransport, UdpDatagramsReachTheSinkAndStopWakesTheThread) {
   EXPECT_EQ(transport.parserStats().bytes.load(), bytes.size());
   EXPECT_GT(transport.stats().lastReceiptNs.load(), 0);
   EXPECT_GT(sink.messages.back().receiptNs, 0);
+}
+
+// A flood the socket cannot hold while the thread is busy: every datagram is
+// either parsed or counted as dropped by the kernel, none vanishes unseen.
+TEST(MavlinkTransport, UdpFloodIsParsedOrCountedAsDropped) {
+  struct SlowFirst : Collect {
+    void onMessage(const Message& m) override {
+      if (count.load() == 0) std::this_thread::sleep_for(200ms);
+      Collect::onMessage(m);
+    }
+  };
+  Transport transport(parseEndpoint("udp:127.0.0.1:0"));
+  SlowFirst sink;
+  transport.start(sink);
+  const int fd = socket(AF_INET, SOCK_DGRAM, 0);
+  sockaddr_in to{};
+  to.sin_family = AF_INET;
+  to.sin_port = htons(static_cast<std::uint16_t>(transport.boundPort()));
+  inet_pton(AF_INET, "127.0.0.1", &to.sin_addr);
+  const auto send = [&](const std::vector<std::uint8_t>& f) {
+    sendto(fd, f.data(), f.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof to);
+  };
+  send(frame(0, test::heartbeatPayload()));
+  std::this_thread::sleep_for(20ms);  // the thread is now in the slow sink
+  // 20 times the seven messages at 50 Hz for a second, at once.
+  constexpr int kFlood = 20 * 7 * 50;
+  for (int i = 0; i < kFlood; ++i) {
+    send(frame(30, test::attitudePayload(static_cast<std::uint32_t>(i), 0, 0, 0)));
+  }
+  std::this_thread::sleep_for(400ms);
+  // One more after the queue drained: it carries the final drop count.
+  send(frame(30, test::attitudePayload(999999, 0, 0, 0)));
+  const auto dropped = [&] { return transport.stats().droppedDatagrams.load(); };
+  for (int i = 0; i < 300 && sink.count.load() + dropped() < kFlood + 2u; ++i) {
+    std::this_thread::sleep_for(10ms);
+  }
+  transport.stop();
+  close(fd);
+  std::printf("flood of %d: %zu parsed, %llu dropped by the kernel\n", kFlood + 2,
+              sink.count.load(), static_cast<unsigned long long>(dropped()));
+  EXPECT_GT(dropped(), 0u);
+  EXPECT_EQ(sink.count.load() + dropped(), kFlood + 2u);
+  EXPECT_EQ(transport.parserStats().crcErrors.load(), 0u);
 }
 
 TEST(MavlinkTransport, SerialPortInRawModeThroughAPseudoTerminal) {
