@@ -227,7 +227,7 @@ Parser::FrameResult Parser::handleFrame(const std::uint8_t* f, std::size_t size,
   message.systemId = v2 ? f[5] : f[3];
   message.componentId = v2 ? f[6] : f[4];
   message.isSigned = v2 && (f[2] & kIncompatSigned);
-  if (message.isSigned) bump(stats_.signedPackets);
+  if (message.isSigned) bump(stats_.signedNotVerified);
   std::memcpy(payload_.data(), f + header, length);
   std::memset(payload_.data() + length, 0, info->fullLength - length);
   const auto kind = static_cast<MessageKind>(kindIndex(info));

@@ -30,10 +30,10 @@ struct ParserStats {
   std::atomic<std::uint64_t> unknownMessages{0};  // frames of an id alignd does not decode
   std::atomic<std::uint64_t> lengthErrors{0};     // good checksum, payload length not the message's
   std::atomic<std::uint64_t> incompatible{0};     // v2 incompatibility flags alignd does not know
-  std::atomic<std::uint64_t> signedPackets{0};    // v2 signed: signature skipped, not verified
-  std::atomic<std::uint64_t> otherSystem{0};      // decoded, from a system id not followed
-  std::atomic<std::uint64_t> beforeHeartbeat{0};  // decoded before any autopilot's heartbeat
-  std::atomic<std::uint64_t> skippedBytes{0};     // bytes outside any frame (noise, resync)
+  std::atomic<std::uint64_t> signedNotVerified{0};  // v2 signed: signature skipped, not verified
+  std::atomic<std::uint64_t> otherSystem{0};        // decoded, from a system id not followed
+  std::atomic<std::uint64_t> beforeHeartbeat{0};    // decoded before any autopilot's heartbeat
+  std::atomic<std::uint64_t> skippedBytes{0};       // bytes outside any frame (noise, resync)
   std::array<std::atomic<std::uint64_t>, kMessageKinds> perMessage{};  // followed system only
   std::atomic<int> followedSystem{-1};  // -1 until an autopilot's heartbeat
 };

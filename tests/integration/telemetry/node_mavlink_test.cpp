@@ -222,8 +222,31 @@ TEST(NodeMavlink, TelemetrySentOverUdpAndItsTlogDecodeAsNodeMavlinkDecodesThem) 
   for (const json& e : all) secondSystem += e["sysid"] == 2;
   for (const json& e : expected) signedCount += e["signed"] == true;
   EXPECT_EQ(s.otherSystem.load(), secondSystem);
-  EXPECT_EQ(s.signedPackets.load(), signedCount);
+  EXPECT_EQ(s.signedNotVerified.load(), signedCount);
   EXPECT_GT(signedCount, 0u);
+
+  // The pose history of what arrived: each position node-mavlink encoded,
+  // looked up at its own boot time on the host clock, is that position; the
+  // forward-facing rangefinder samples are set aside.
+  PoseHistory history;
+  for (const Message& m : udp.messages) history.onMessage(m);
+  const std::int64_t offset = history.stats().clockOffsetNs.load();
+  std::size_t positions = 0, forward = 0;
+  for (const json& e : expected) {
+    if (e["msgid"] == 132 && e["fields"]["orientation"] != kOrientationDownward) ++forward;
+    if (e["msgid"] != 33) continue;
+    const Pose pose =
+        history.poseAt(e["fields"]["timeBootMs"].get<std::int64_t>() * 1'000'000 + offset);
+    ASSERT_TRUE(pose.hasPosition);
+    EXPECT_EQ(pose.positionAgeNs, 0);
+    EXPECT_NEAR(pose.latDeg, e["fields"]["lat"].get<double>() * 1e-7, 1e-12);
+    EXPECT_NEAR(pose.lonDeg, e["fields"]["lon"].get<double>() * 1e-7, 1e-12);
+    EXPECT_NEAR(pose.altRelativeM, e["fields"]["relativeAlt"].get<double>() * 1e-3, 1e-9);
+    ++positions;
+  }
+  EXPECT_EQ(positions, 200u);
+  EXPECT_EQ(history.stats().notDownward.load(), forward);
+  EXPECT_GT(forward, 0u);
 
   // The same packets from the .tlog node-mavlink's peer wrote.
   TlogReader reader;

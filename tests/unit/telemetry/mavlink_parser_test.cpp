@@ -211,8 +211,8 @@ TEST(MavlinkParser, ByteByByteEqualsAllAtOnce) {
   for (std::uint8_t byte : bytes) single.feed({&byte, 1}, 0, b);
   EXPECT_EQ(a.messages.size(), 41u);
   EXPECT_EQ(b.messages.size(), 41u);
-  EXPECT_EQ(whole.stats().signedPackets.load(), 7u);
-  EXPECT_EQ(single.stats().signedPackets.load(), 7u);
+  EXPECT_EQ(whole.stats().signedNotVerified.load(), 7u);
+  EXPECT_EQ(single.stats().signedNotVerified.load(), 7u);
   EXPECT_EQ(single.stats().crcErrors.load(), 0u);
 }
 
