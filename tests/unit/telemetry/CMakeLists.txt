@@ -16,3 +16,9 @@ alignd_add_gtest(test_pose_history
   SOURCES pose_history_test.cpp
   LIBS alignd::telemetry
   LABELS "unit;threads")
+
+# The telemetry section of the health status: counters, rates, staleness.
+alignd_add_gtest(test_telemetry_status
+  SOURCES telemetry_status_test.cpp
+  LIBS alignd::telemetry
+  LABELS "unit")
