@@ -6,13 +6,21 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <memory>
 #include <new>
 #include <numbers>
 #include <random>
 #include <thread>
 #include <vector>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include "daemon/telemetry/boot_clock.h"
+#include "drivers/mavlink/mavlink_transport.h"
+#include "tests/unit/telemetry/mavlink_frames.h"
 
 // Counts the allocations of the thread that asks (the readers' promise).
 // Not under the sanitizers, whose own allocators replace these.
@@ -254,6 +262,54 @@ TEST(PoseHistory, ReadersSeeWholeSamplesWhileTheWriterRunsAndNeverAllocate) {
   EXPECT_EQ(readerAllocations.load(), 0);
   EXPECT_GT(reads.load(), 0u);
   EXPECT_EQ(history.stats().positions.load(), kSamples);
+}
+
+// The telemetry thread's promise: after start, no allocation per packet, from
+// the socket through the parser into the history. The sink turns counting on
+// on the transport's thread at the first message and publishes the count.
+TEST(PoseHistory, TransportParserAndHistoryAllocateNothingPerPacket) {
+  struct Counting : mavlink::MessageSink {
+    void onMessage(const mavlink::Message& m) override {
+      if (!countAllocations) {
+        countAllocations = true;
+        allocations = 0;
+      }
+      history.onMessage(m);
+      seen.fetch_add(1, std::memory_order_relaxed);
+      counted.store(allocations, std::memory_order_release);
+    }
+    PoseHistory history;
+    std::atomic<int> seen{0}, counted{0};
+  };
+  auto sink = std::make_unique<Counting>();
+  mavlink::Transport transport(mavlink::parseEndpoint("udp:127.0.0.1:0"));
+  transport.start(*sink);
+  const int fd = socket(AF_INET, SOCK_DGRAM, 0);
+  sockaddr_in to{};
+  to.sin_family = AF_INET;
+  to.sin_port = htons(static_cast<std::uint16_t>(transport.boundPort()));
+  inet_pton(AF_INET, "127.0.0.1", &to.sin_addr);
+  int sent = 0;
+  const auto send = [&](const std::vector<std::uint8_t>& f) {
+    sendto(fd, f.data(), f.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof to);
+    ++sent;
+    // Paced: every datagram is read, none dropped.
+    while (sink->seen.load() < sent) std::this_thread::yield();
+  };
+  using namespace mavlink::test;
+  send(frame(0, heartbeatPayload()));
+  for (std::uint32_t i = 0; i < 500; ++i) {
+    const std::uint32_t t = 1000 + 20 * i;
+    send(frame(33, positionPayload(t, 473977418, 85455939, 500000, 40000)));
+    send(frame(30, attitudePayload(t, 0.1f, 0.2f, 0.3f), {.sign = i % 3 == 0}));
+    send(frame(132, distancePayload(t, 1234), {.version = 1}));
+  }
+  transport.stop();
+  close(fd);
+  EXPECT_EQ(sink->seen.load(), 1501);
+#if !defined(__SANITIZE_THREAD__) && !defined(__SANITIZE_ADDRESS__)
+  EXPECT_EQ(sink->counted.load(), 0);
+#endif
 }
 
 }  // namespace
