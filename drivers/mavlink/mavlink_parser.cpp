@@ -189,9 +189,10 @@ Parser::FrameResult Parser::handleFrame(const std::uint8_t* f, std::size_t size,
   const MessageInfo* info = findMessage(id);
   if (info == nullptr) {
     // Cannot be checked without its CRC_EXTRA. Taken as a frame (and skipped
-    // whole) when the next frame's magic follows it, or when it ends data that
-    // ends on a frame boundary (a tlog record); otherwise it is a false start in noise or in
-    // another frame, and only its magic byte is dropped: a false start never swallows a good frame.
+    // whole) when the next frame's magic follows it, or when it ends data
+    // that ends on a frame boundary (a tlog record); otherwise it is a false
+    // start in noise or inside another frame, and only its magic byte is
+    // dropped: a false start never swallows a good frame.
     if (size == avail && !endsFrame) return FrameResult::kWait;
     const bool framed = size == avail || f[size] == kMagicV1 || f[size] == kMagicV2;
     if (!framed) return FrameResult::kRejected;
