@@ -2,7 +2,6 @@
 
 #include <cstring>
 #include <fstream>
-#include <iterator>
 #include <stdexcept>
 #include <vector>
 
@@ -23,16 +22,30 @@ std::size_t frameLength(const std::uint8_t* p, std::size_t avail) {
 TlogStats TlogReader::read(const std::filesystem::path& path, MessageSink& sink) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw std::runtime_error("cannot open telemetry log " + path.string());
-  // A log is read once, off the frame path: the whole file in memory.
-  const std::vector<std::uint8_t> data((std::istreambuf_iterator<char>(in)),
-                                       std::istreambuf_iterator<char>());
+  // Read through a fixed window: a record is at most 8 + 280 bytes, so a
+  // window holding more than that always holds the next record whole.
+  constexpr std::size_t kRecord = 8 + Parser::kMaxFrame;
+  std::vector<std::uint8_t> window(64 * 1024);
+  std::size_t begin = 0, end = 0;
+  bool eof = false;
   TlogStats stats;
-  std::size_t pos = 0;
-  while (pos + 8 < data.size()) {
-    const std::uint8_t* record = data.data() + pos;
-    const std::size_t frame = frameLength(record + 8, data.size() - pos - 8);
-    if (frame == 0 || pos + 8 + frame > data.size()) {
-      ++pos;
+  for (;;) {
+    if (end - begin < kRecord && !eof) {
+      std::memmove(window.data(), window.data() + begin, end - begin);
+      end -= begin;
+      begin = 0;
+      in.read(reinterpret_cast<char*>(window.data() + end),
+              static_cast<std::streamsize>(window.size() - end));
+      const auto n = static_cast<std::size_t>(in.gcount());
+      end += n;
+      if (n == 0 || !in) eof = true;
+    }
+    if (end - begin <= 8) break;
+    const std::uint8_t* record = window.data() + begin;
+    const std::size_t avail = end - begin;
+    const std::size_t frame = frameLength(record + 8, avail - 8);
+    if (frame == 0 || 8 + frame > avail) {
+      ++begin;
       ++stats.resyncBytes;
       continue;
     }
@@ -43,7 +56,7 @@ TlogStats TlogReader::read(const std::filesystem::path& path, MessageSink& sink)
     ++stats.records;
     parser_.feed({record + 8, frame}, utcUs * 1000, sink, /*endsFrame=*/true);
     parser_.flush();
-    pos += 8 + frame;
+    begin += 8 + frame;
   }
   return stats;
 }

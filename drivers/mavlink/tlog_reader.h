@@ -20,6 +20,7 @@ struct TlogStats {
 // Each message reaches the sink with receiptNs = that time in nanoseconds.
 // A record whose frame does not follow its time stamp (a torn write) is
 // skipped a byte at a time until a time stamp and a frame line up again.
+// The file is read through a 64 KiB window, whatever its size.
 //
 // Thread safety: one reader per object; the parser's stats are its own.
 class TlogReader {
