@@ -11,6 +11,11 @@ namespace {
 constexpr std::int64_t kMsNs = 1'000'000;
 // ALTITUDE.time_usec below this is time since boot (10^15 µs is 31 years).
 constexpr std::uint64_t kUtcThresholdUs = 1'000'000'000'000'000;
+// A UTC time beyond this (the year 5138) is not one; nor is an ALTITUDE time
+// more than a day from the latest SYSTEM_TIME. Both keep the arithmetic below
+// within 64 bits whatever a packet holds.
+constexpr std::uint64_t kMaxUtcUs = 100'000'000'000'000'000;
+constexpr std::int64_t kDayUs = 86'400'000'000;
 
 void bump(std::atomic<std::uint64_t>& counter) {
   counter.store(counter.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
@@ -141,7 +146,9 @@ void PoseHistory::onMessage(const mavlink::Message& message) {
   } else if (const auto* s = std::get_if<SystemTime>(&message.payload)) {
     const std::int64_t boot = std::int64_t{s->timeBootMs} * kMsNs;
     observeBoot(receipt, boot);
-    if (s->timeUnixUs != 0) {
+    if (s->timeUnixUs >= kMaxUtcUs) {
+      bump(stats_.untimed);
+    } else if (s->timeUnixUs != 0) {
       // The host's UTC when the autopilot's clock read boot.
       const std::int64_t hostAtBoot = clock_.toHost(boot);
       const std::int64_t hostUtcNs =
@@ -157,11 +164,13 @@ void PoseHistory::onMessage(const mavlink::Message& message) {
       observeBoot(receipt, boot);
     } else {
       const AutopilotUtc u = utc();
-      if (!u.valid) {
+      const std::int64_t sinceUtcUs =
+          alt->timeUs < kMaxUtcUs ? static_cast<std::int64_t>(alt->timeUs) - u.utcUs : kDayUs;
+      if (!u.valid || sinceUtcUs >= kDayUs || sinceUtcUs <= -kDayUs) {
         bump(stats_.untimed);
         return;
       }
-      boot = u.bootNs + (static_cast<std::int64_t>(alt->timeUs) - u.utcUs) * 1000;
+      boot = u.bootNs + sinceUtcUs * 1000;
     }
     if (std::isfinite(alt->bottomClearance) && alt->bottomClearance >= 0) {
       bottomClearance_.push({boot, alt->bottomClearance});

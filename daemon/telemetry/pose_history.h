@@ -54,7 +54,8 @@ struct PoseHistoryStats {
       terrain{0};
   std::atomic<std::uint64_t> rangefinderOutOfRange{0};  // outside the sensor's min..max
   std::atomic<std::uint64_t> notDownward{0};            // DISTANCE_SENSOR of another orientation
-  std::atomic<std::uint64_t> untimed{0};                // ALTITUDE in UTC before any SYSTEM_TIME
+  // ALTITUDE in UTC before any SYSTEM_TIME or a day from it; a UTC past 5138.
+  std::atomic<std::uint64_t> untimed{0};
   std::atomic<std::uint64_t> clockResets{0};
   std::atomic<std::int64_t> clockOffsetNs{0};  // host − boot, the current estimate
   std::atomic<std::int64_t> newestBootNs{0};   // the newest position or attitude sample

@@ -1,5 +1,6 @@
 #include "drivers/mavlink/tlog_reader.h"
 
+#include <cstdint>
 #include <cstring>
 #include <fstream>
 #include <stdexcept>
@@ -16,6 +17,8 @@ std::size_t frameLength(const std::uint8_t* p, std::size_t avail) {
   if (p[0] == 0xFD) return 12 + std::size_t{p[1]} + ((p[2] & 0x01) ? 13 : 0);
   return 0;
 }
+
+constexpr std::uint64_t kMaxStampUs = INT64_MAX / 1000;
 
 }  // namespace
 
@@ -49,8 +52,15 @@ TlogStats TlogReader::read(const std::filesystem::path& path, MessageSink& sink)
       ++stats.resyncBytes;
       continue;
     }
-    std::int64_t utcUs = 0;
-    for (std::size_t i = 0; i < 8; ++i) utcUs = (utcUs << 8) | record[i];
+    std::uint64_t stamp = 0;
+    for (std::size_t i = 0; i < 8; ++i) stamp = (stamp << 8) | record[i];
+    // A time stamp past the year 2262 (out of range in ns) is not one.
+    if (stamp > kMaxStampUs) {
+      ++begin;
+      ++stats.resyncBytes;
+      continue;
+    }
+    const auto utcUs = static_cast<std::int64_t>(stamp);
     if (stats.records == 0) stats.firstUtcUs = utcUs;
     stats.lastUtcUs = utcUs;
     ++stats.records;

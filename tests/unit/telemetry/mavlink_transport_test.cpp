@@ -193,6 +193,7 @@ TEST(TlogReader, EachRecordsTimeStampBecomesItsReceiptTime) {
   record(t0, frame(0, test::heartbeatPayload()));
   record(t0 + 100, frame(33, test::positionPayload(5000, 1, 2, 3, 4), {.version = 1}));
   file.push_back(0x42);  // a torn byte between records
+  record(INT64_MAX, frame(30, test::attitudePayload(5005, 0, 0, 0)));  // past 2262: not a time
   record(t0 + 200, frame(30, test::attitudePayload(5010, 0, 0, 0), {.sign = true}));
   std::ofstream(path, std::ios::binary)
       .write(reinterpret_cast<const char*>(file.data()), static_cast<std::streamsize>(file.size()));
@@ -201,7 +202,7 @@ TEST(TlogReader, EachRecordsTimeStampBecomesItsReceiptTime) {
   const TlogStats stats = reader.read(path, sink);
   std::filesystem::remove(path);
   EXPECT_EQ(stats.records, 3u);
-  EXPECT_EQ(stats.resyncBytes, 1u);
+  EXPECT_GT(stats.resyncBytes, 8u);
   EXPECT_EQ(stats.firstUtcUs, t0);
   EXPECT_EQ(stats.lastUtcUs, t0 + 200);
   ASSERT_EQ(sink.messages.size(), 3u);

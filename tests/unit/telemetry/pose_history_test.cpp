@@ -213,6 +213,40 @@ TEST(PoseHistory, AutopilotUtcAndItsDifferenceToTheHost) {
   EXPECT_EQ(utc.minusHostUs, 15'000'000 - 3'000);
 }
 
+// Times no clock can have (found by the fuzzer: the arithmetic overflowed).
+TEST(PoseHistory, ImplausibleUtcTimesAreSetAside) {
+  PoseHistory history;
+  history.onMessage(position(1000 * kMs, 1000, 47, 8, 10));
+  mavlink::SystemTime s;
+  s.timeBootMs = 1000;
+  s.timeUnixUs = UINT64_MAX;
+  Message m;
+  m.receiptNs = 1000 * kMs;
+  m.payload = s;
+  history.onMessage(m);
+  EXPECT_FALSE(history.utc().valid);
+  s.timeUnixUs = 1'700'000'000'000'000;
+  m.payload = s;
+  history.onMessage(m);
+  ASSERT_TRUE(history.utc().valid);
+  mavlink::Altitude alt;
+  alt.bottomClearance = 10;
+  for (std::uint64_t t : {UINT64_MAX, std::uint64_t{68950219149423656},
+                          std::uint64_t{1'700'000'000'000'000 + 2 * 86'400'000'000}}) {
+    alt.timeUs = t;
+    m.payload = alt;
+    history.onMessage(m);
+  }
+  EXPECT_EQ(history.stats().untimed.load(), 4u);
+  EXPECT_EQ(history.stats().bottomClearance.load(), 0u);
+  alt.timeUs = 1'700'000'000'500'000;  // 0.5 s after SYSTEM_TIME: boot 1.5 s
+  m.payload = alt;
+  history.onMessage(m);
+  const Pose pose = history.poseAt(1500 * kMs);
+  ASSERT_TRUE(pose.hasBottomClearance);
+  EXPECT_EQ(pose.bottomClearanceAgeNs, 0);
+}
+
 TEST(PoseHistory, ReadersSeeWholeSamplesWhileTheWriterRunsAndNeverAllocate) {
   PoseHistory history;
   std::atomic<bool> done{false};
