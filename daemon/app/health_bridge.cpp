@@ -54,18 +54,6 @@ std::uint64_t counterOf(const SourceCounters& m, const char* key) {
   return it == m.end() ? 0 : it->second;
 }
 
-// Frames the source itself dropped because they were not whole: Aravis
-// buffers that were not ARV_BUFFER_STATUS_SUCCESS (missing packets, ...),
-// V4L2 buffers flagged as errored.
-std::uint64_t incompleteOf(const SourceCounters& m) {
-  std::uint64_t n = counterOf(m, "incomplete");
-  for (const char* key : {"drop_missing_packets", "drop_timeout", "drop_size_mismatch",
-                          "drop_aborted", "drop_wrong_packet_id", "drop_other_status"}) {
-    n += counterOf(m, key);
-  }
-  return n;
-}
-
 // A source that knows whether its device answers (Aravis: "connected") says
 // so; the others are taken as connected.
 bool sourceConnected(const SourceCounters& m) {
@@ -142,7 +130,7 @@ PipelineHealth::Sample PipelineHealth::sampleOf(const PipelineSnapshot& s, std::
   for (const auto& c : s.cameras) {
     out.delivered.push_back(c.delivered);
     out.dropped.push_back(droppedOf(c));
-    out.incomplete.push_back(incompleteOf(c.sourceCounters));
+    out.incomplete.push_back(c.sourceDrops.incomplete);
   }
   out.writeErrors = s.writeErrors;
   out.setsNoBuffer = s.setsDroppedNoAlignedBuffer;
@@ -308,7 +296,7 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
                {"queue_full", c.droppedQueueFull},
                {"unmatched", c.unmatched},
                {"not_ok", c.notOk},
-               {"incomplete", incompleteOf(c.sourceCounters)}}}};
+               {"incomplete", c.sourceDrops.incomplete}}}};
     if (d.base != nullptr) {
       cam["rate_hz"] = static_cast<double>(d.now.delivered[i] - d.base->delivered[i]) /
                        seconds(nowNs - d.base->tNs);

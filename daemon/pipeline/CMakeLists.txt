@@ -15,7 +15,7 @@ add_library(alignd::planner ALIAS alignd_planner)
 target_link_libraries(alignd_planner PUBLIC alignd::pairing alignd::align alignd::tracking spdlog::spdlog)
 alignd_set_warnings(alignd_planner)
 
-add_library(alignd_pipeline STATIC pipeline.cpp)
+add_library(alignd_pipeline STATIC capture_sink.cpp pipeline.cpp set_quality.cpp)
 add_library(alignd::pipeline ALIAS alignd_pipeline)
 target_link_libraries(alignd_pipeline PUBLIC alignd::pairing alignd::planner alignd::align alignd::tracking alignd::storage spdlog::spdlog)
 alignd_set_warnings(alignd_pipeline)

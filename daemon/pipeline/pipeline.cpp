@@ -17,69 +17,6 @@ namespace alignd {
 
 using namespace std::chrono_literals;
 
-// The pipeline's end of one camera's hand-off. Called only on that source's
-// capture thread (deliver/acquire/discard) — one producer per capture queue.
-class Pipeline::CameraSink final : public FrameSink {
- public:
-  CameraSink(Pipeline& pipeline, int camera) : p_(pipeline), camera_(camera) {}
-
-  Frame* acquire() override {
-    FramePool& pool = *p_.rawPools_[camera_];
-    for (;;) {
-      const auto seen = freed.epoch();
-      if (Frame* f = pool.tryAcquire()) return f;
-      if (p_.options_.overflow == OverflowPolicy::kDropNewest) {
-        droppedNoBuffer.fetch_add(1, std::memory_order_relaxed);
-        return nullptr;
-      }
-      if (p_.stopRequested_.load(std::memory_order_acquire)) return nullptr;
-      freed.waitFor(seen, 20ms);
-    }
-  }
-
-  void deliver(Frame* frame) override {
-    frame->info.camera = camera_;
-    lastFrameMonoNs.store(
-        frame->info.hostMonotonicNs != 0 ? frame->info.hostMonotonicNs : monotonicNs(),
-        std::memory_order_relaxed);
-    delivered.fetch_add(1, std::memory_order_relaxed);
-    if (frame->info.status != FrameStatus::kOk) {
-      // Never aligned: sources count the cause; the frame goes back at once.
-      notOk.fetch_add(1, std::memory_order_relaxed);
-      release(frame);
-      return;
-    }
-    const auto r = p_.captureQueues_[camera_]->push(frame);
-    if (r != SpscQueue<Frame*>::PushResult::kPushed) {
-      if (r == SpscQueue<Frame*>::PushResult::kDropped) {
-        droppedQueueFull.fetch_add(1, std::memory_order_relaxed);
-      }
-      release(frame);
-    }
-  }
-
-  void discard(Frame* frame) override { release(frame); }
-
-  void endOfStream(const std::string& reason, bool error) override {
-    if (ended.exchange(true)) return;
-    p_.onSourceEnded(camera_, reason, error);
-  }
-
-  void release(Frame* frame) {
-    p_.rawPools_[camera_]->release(frame);
-    freed.notify();
-  }
-
-  Wakeup freed;  // a raw frame of this camera went back to the pool
-  std::atomic<std::uint64_t> delivered{0}, droppedNoBuffer{0}, droppedQueueFull{0}, notOk{0};
-  std::atomic<std::int64_t> lastFrameMonoNs{0};
-  std::atomic<bool> ended{false};
-
- private:
-  Pipeline& p_;
-  const int camera_;
-};
-
 // Receives the pairer's decisions on the pairing thread.
 class Pipeline::PairingStage final : public PairingOutput {
  public:
@@ -93,7 +30,7 @@ class Pipeline::PairingStage final : public PairingOutput {
   }
   void onUnmatched(Frame* frame) override {
     const int c = frame->info.camera;
-    p_.unmatched_[c]->fetch_add(1, std::memory_order_relaxed);
+    p_.sinks_[c]->stats().unmatched.fetch_add(1, std::memory_order_relaxed);
     p_.sinks_[c]->release(frame);
   }
 
@@ -111,11 +48,7 @@ Pipeline::Pipeline(PipelineOptions options, std::vector<std::unique_ptr<FrameSou
       cameras_(static_cast<int>(sources_.size())),
       initialMaps_(std::move(initialMaps)),
       initialSource_(initialSource),
-      initialDisparityPx_(initialMaps_ ? initialMaps_->disparityPx : 0.0) {
-  for (int c = 0; c < cameras_; ++c) {
-    unmatched_.push_back(std::make_unique<std::atomic<std::uint64_t>>(0));
-  }
-}
+      initialDisparityPx_(initialMaps_ ? initialMaps_->disparityPx : 0.0) {}
 
 Pipeline::~Pipeline() {
   if (state_ == State::kRunning) {
@@ -202,7 +135,11 @@ Status Pipeline::allocateFramePath(cv::Size rawSize, int type) {
     alignedPools_.push_back(std::make_unique<FramePool>(options_.alignedSets, outSize, type));
     captureQueues_.push_back(
         std::make_unique<SpscQueue<Frame*>>(options_.queueDepth, options_.overflow, &pairingWake_));
-    sinks_.push_back(std::make_unique<CameraSink>(*this, c));
+    sinks_.push_back(std::make_unique<CaptureSink>(
+        c, *rawPools_.back(), *captureQueues_.back(), options_.overflow, stopRequested_,
+        [this](int camera, const std::string& reason, bool error) {
+          onSourceEnded(camera, reason, error);
+        }));
   }
   pairQueue_ =
       std::make_unique<SpscQueue<FrameSet>>(options_.queueDepth, options_.overflow, &alignWake_);
@@ -210,16 +147,10 @@ Status Pipeline::allocateFramePath(cv::Size rawSize, int type) {
       std::make_unique<SpscQueue<SetItem>>(options_.queueDepth, options_.overflow, &qualityWake_);
   writeQueue_ =
       std::make_unique<SpscQueue<SetItem>>(options_.queueDepth, options_.overflow, &writerWake_);
-  // Quality meters, one per other camera, sized for the aligned images once:
-  // measuring allocates nothing.
-  if (!options_.quality.enabled) return Status::ok();
-  for (int c = 1; c < cameras_; ++c) {
-    auto meter = SsimMeter::create(options_.quality, outSize, type);
-    if (!meter) return Status::error("quality: " + meter.message());
-    meters_.push_back(std::move(meter).value());
-  }
-  qualitySummary_ =
-      std::make_unique<QualitySummary>(options_.quality.summaryWindow, options_.quality.flagBelow);
+  // Quality meters sized for the aligned images once: measuring allocates nothing.
+  auto quality = SetQuality::create(options_.quality, cameras_, outSize, type);
+  if (!quality) return quality.status();
+  quality_ = std::move(quality).value();
   return Status::ok();
 }
 
@@ -376,40 +307,12 @@ void Pipeline::forward(SpscQueue<SetItem>& queue, SetItem&& item) {
 void Pipeline::qualityLoop() {
   pthread_setname_np(pthread_self(), "alignd-quality");
   runStage(*qualityQueue_, qualityWake_, alignDone_, [&](SetItem& item) {
-    measureQuality(item.aligned, item.plan.maps->validOverlap, item.record);
+    quality_->score(item.aligned, item.plan.maps->validOverlap, item.record);
     planner_->observe(item.aligned, item.plan);
     forward(*writeQueue_, std::move(item));
   });
   qualityDone_.store(true, std::memory_order_release);
   writerWake_.notify();
-}
-
-void Pipeline::measureQuality(const FrameSet& aligned, const cv::Rect& overlap, SetRecord& record) {
-  if (meters_.empty()) return;
-  const std::int64_t t0 = monotonicNs();
-  // The set scores what its worst camera scores.
-  double worst = std::numeric_limits<double>::infinity();
-  for (int c = 1; c < aligned.cameras; ++c) {
-    const double s = meters_[static_cast<std::size_t>(c - 1)].measure(
-        aligned.frames[0]->image, aligned.frames[c]->image, overlap);
-    if (std::isnan(s)) {
-      worst = s;
-      break;
-    }
-    worst = std::min(worst, s);
-  }
-  qualityTime_.add(monotonicNs() - t0);
-  if (std::isnan(worst)) return;
-  record.ssim = worst;
-  record.lowQuality = meters_[0].flagged(worst);
-  qualitySummary_->push(worst);
-  const QualityStats q = qualitySummary_->stats();
-  qLast_.store(q.last, std::memory_order_relaxed);
-  qMean_.store(q.mean, std::memory_order_relaxed);
-  qMin_.store(q.min, std::memory_order_relaxed);
-  qWindowCount_.store(q.windowCount, std::memory_order_relaxed);
-  qFlagged_.store(q.flagged, std::memory_order_relaxed);
-  qCount_.store(q.count, std::memory_order_relaxed);
 }
 
 void Pipeline::releaseAligned(const FrameSet& set) {
@@ -517,16 +420,17 @@ PipelineSnapshot Pipeline::snapshot() const {
     PipelineSnapshot::Camera cam;
     cam.source = sources_[c]->name();
     cam.sourceCounters = sources_[c]->counters();
+    cam.sourceDrops = sourceDropsOf(cam.sourceCounters);
     if (c < static_cast<int>(sinks_.size())) {
-      const CameraSink& sink = *sinks_[c];
-      cam.delivered = sink.delivered.load(std::memory_order_relaxed);
-      cam.droppedNoBuffer = sink.droppedNoBuffer.load(std::memory_order_relaxed);
-      cam.droppedQueueFull = sink.droppedQueueFull.load(std::memory_order_relaxed);
-      cam.notOk = sink.notOk.load(std::memory_order_relaxed);
-      cam.lastFrameMonoNs = sink.lastFrameMonoNs.load(std::memory_order_relaxed);
-      cam.ended = sink.ended.load(std::memory_order_relaxed);
+      const CaptureStats& st = sinks_[c]->stats();
+      cam.delivered = st.delivered.load(std::memory_order_relaxed);
+      cam.droppedNoBuffer = st.droppedNoBuffer.load(std::memory_order_relaxed);
+      cam.droppedQueueFull = st.droppedQueueFull.load(std::memory_order_relaxed);
+      cam.notOk = st.notOk.load(std::memory_order_relaxed);
+      cam.unmatched = st.unmatched.load(std::memory_order_relaxed);
+      cam.lastFrameMonoNs = st.lastFrameMonoNs.load(std::memory_order_relaxed);
+      cam.ended = st.ended.load(std::memory_order_relaxed);
     }
-    cam.unmatched = unmatched_[c]->load(std::memory_order_relaxed);
     s.cameras.push_back(std::move(cam));
   }
   for (int c = 0; c < static_cast<int>(captureQueues_.size()); ++c) {
@@ -556,17 +460,8 @@ PipelineSnapshot Pipeline::snapshot() const {
   s.disparitySource = planner_ ? plan.disparitySource : initialSource_;
   s.mapSwaps = plan.mapSwaps;
   s.alignTime = alignTime_.summary();
+  if (quality_) s.quality = quality_->stats();
   s.quality.enabled = options_.quality.enabled;
-  s.quality.scale = options_.quality.downscale;
-  s.quality.window = options_.quality.summaryWindow;
-  s.quality.flagBelow = options_.quality.flagBelow;
-  s.quality.stats.last = qLast_.load(std::memory_order_relaxed);
-  s.quality.stats.mean = qMean_.load(std::memory_order_relaxed);
-  s.quality.stats.min = qMin_.load(std::memory_order_relaxed);
-  s.quality.stats.windowCount = qWindowCount_.load(std::memory_order_relaxed);
-  s.quality.stats.count = qCount_.load(std::memory_order_relaxed);
-  s.quality.stats.flagged = qFlagged_.load(std::memory_order_relaxed);
-  s.quality.cost = qualityTime_.summary();
   s.tracker.enabled = options_.trackDisparity;
   s.tracker.everyNFrames = options_.tracker.everyNFrames;
   s.tracker.measurements = plan.measurements;

@@ -21,9 +21,11 @@
 #include "daemon/core/spsc_queue.h"
 #include "daemon/core/status.h"
 #include "daemon/core/wakeup.h"
+#include "daemon/pipeline/capture_sink.h"
 #include "daemon/pipeline/frame_pairer.h"
 #include "daemon/pipeline/latency_window.h"
 #include "daemon/pipeline/planner/disparity_planner.h"
+#include "daemon/pipeline/set_quality.h"
 #include "daemon/storage/session_writer.h"
 #include "drivers/frame_source.h"
 
@@ -97,6 +99,7 @@ struct PipelineSnapshot {
     std::int64_t lastFrameMonoNs = 0;
     bool ended = false;
     SourceCounters sourceCounters;
+    SourceDrops sourceDrops;  // what the source dropped itself, from sourceCounters
   };
   struct Queue {
     std::string name;
@@ -122,14 +125,7 @@ struct PipelineSnapshot {
   std::uint64_t mapSwaps = 0;
   LatencyWindow::Summary alignTime;
   // Per-set quality (QualityOptions): the rolling summary of the set scores.
-  struct Quality {
-    bool enabled = false;
-    int scale = 1;   // SSIM measured at 1/scale of full resolution
-    int window = 0;  // sets in the rolling summary
-    double flagBelow = 0.0;
-    QualityStats stats;           // last/mean/min over the window; count/flagged ever
-    LatencyWindow::Summary cost;  // quality-thread time per set spent on SSIM
-  } quality;
+  QualityStageStats quality;
   // Disparity tracking (trackDisparity); figures of camera 1's tracker.
   struct Tracker {
     bool enabled = false;
@@ -213,7 +209,6 @@ class Pipeline {
   const RigAligner& aligner() const { return aligner_; }
 
  private:
-  class CameraSink;
   class PairingStage;
 
   void pairingLoop();
@@ -232,8 +227,6 @@ class Pipeline {
   void releaseRaw(const FrameSet& raw);
   // Ends the run with an error (outcome sourceError) from a stage thread.
   void failRun(const std::string& reason);
-  // Quality on the quality thread, on one aligned set: its record's ssim and flag.
-  void measureQuality(const FrameSet& aligned, const cv::Rect& overlap, SetRecord& record);
   Status allocateFramePath(cv::Size rawSize, int type);
 
   enum class State { kCreated, kRunning, kFinished };
@@ -260,7 +253,7 @@ class Pipeline {
   std::unique_ptr<SpscQueue<FrameSet>> pairQueue_;
   std::unique_ptr<SpscQueue<SetItem>> qualityQueue_;
   std::unique_ptr<SpscQueue<SetItem>> writeQueue_;
-  std::vector<std::unique_ptr<CameraSink>> sinks_;
+  std::vector<std::unique_ptr<CaptureSink>> sinks_;
   Wakeup pairingWake_;
   Wakeup alignWake_;
   Wakeup qualityWake_;
@@ -295,17 +288,9 @@ class Pipeline {
   std::atomic<std::uint64_t> setsWritten_{0}, setsNotStored_{0}, writeErrors_{0}, bytesWritten_{0};
   std::atomic<std::uint64_t> fullEvents_{0}, freeBytes_{0};
   std::atomic<int> storageState_{0};
-  std::vector<std::unique_ptr<std::atomic<std::uint64_t>>> unmatched_;
   LatencyWindow alignTime_;
 
-  // Quality (quality thread only, except the atomics read by snapshot(); sized
-  // in start()).
-  std::vector<SsimMeter> meters_;  // one per other camera
-  std::unique_ptr<QualitySummary> qualitySummary_;
-  std::atomic<double> qLast_{0.0}, qMean_{0.0}, qMin_{0.0};
-  std::atomic<std::uint64_t> qCount_{0}, qFlagged_{0};
-  std::atomic<int> qWindowCount_{0};
-  LatencyWindow qualityTime_;
+  std::unique_ptr<SetQuality> quality_;  // the quality thread's scores (sized in start())
   LatencyWindow latency_;
   std::int64_t startedMonoNs_ = 0;
 };
