@@ -82,15 +82,23 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
               static_cast<unsigned long long>(s.setsNotStored));
   for (std::size_t c = 0; c < s.cameras.size(); ++c) {
     const auto& cam = s.cameras[c];
+    // The pipeline's drops, then the source's own (never delivered): together
+    // with the frames delivered they are every frame the device was asked for.
+    const SourceDrops& src = cam.sourceDrops;
     std::printf(
         "camera %zu: %llu frames, %llu unmatched, %llu dropped (no buffer %llu, queue full %llu, "
-        "not ok %llu)  [%s]\n",
+        "not ok %llu), %llu dropped by the source (incomplete %llu: missing packets %llu, timeout "
+        "%llu; other %llu)  [%s]\n",
         c, static_cast<unsigned long long>(cam.delivered),
         static_cast<unsigned long long>(cam.unmatched),
         static_cast<unsigned long long>(cam.droppedNoBuffer + cam.droppedQueueFull + cam.notOk),
         static_cast<unsigned long long>(cam.droppedNoBuffer),
         static_cast<unsigned long long>(cam.droppedQueueFull),
-        static_cast<unsigned long long>(cam.notOk), cam.source.c_str());
+        static_cast<unsigned long long>(cam.notOk), static_cast<unsigned long long>(src.total()),
+        static_cast<unsigned long long>(src.incomplete),
+        static_cast<unsigned long long>(src.missingPackets),
+        static_cast<unsigned long long>(src.timeout), static_cast<unsigned long long>(src.other),
+        cam.source.c_str());
   }
   // Where frames and sets were dropped between the stages (overflow policy).
   for (const auto& q : s.queues) {
