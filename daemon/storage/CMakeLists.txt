@@ -11,7 +11,8 @@ pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET GLOBAL libzstd)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET GLOBAL libdeflate)
 add_library(alignd_storage STATIC
   png_encoder.cpp
-  session_writer.cpp)
+  session_writer.cpp
+  tiff_encoder.cpp)
 add_library(alignd::storage ALIAS alignd_storage)
 target_link_libraries(alignd_storage PUBLIC alignd::core opencv_core opencv_imgproc
                       PRIVATE PNG::PNG ZLIB::ZLIB PkgConfig::ZSTD PkgConfig::LIBDEFLATE

@@ -1,11 +1,9 @@
 #include "daemon/storage/session_writer.h"
 
 #include <fcntl.h>
-#include <libdeflate.h>
 #include <sys/stat.h>
 #include <sys/statvfs.h>
 #include <unistd.h>
-#include <zstd.h>
 
 #include <algorithm>
 #include <array>
@@ -28,6 +26,7 @@
 
 #include "daemon/core/clock.h"
 #include "daemon/storage/png_encoder.h"
+#include "daemon/storage/tiff_encoder.h"
 
 namespace alignd {
 
@@ -50,25 +49,6 @@ Result<ImageFormat> parseImageFormat(const std::string& text) {
   if (text == "tiff" || text == "tif") return ImageFormat::kTiff;
   if (text == "png") return ImageFormat::kPng;
   return Status::error("image format '" + text + "' is not one of pgm, tiff, png");
-}
-
-const char* toString(TiffCodec codec) {
-  switch (codec) {
-    case TiffCodec::kNone:
-      return "none";
-    case TiffCodec::kDeflate:
-      return "deflate";
-    case TiffCodec::kZstd:
-      return "zstd";
-  }
-  return "unknown";
-}
-
-Result<TiffCodec> parseTiffCodec(const std::string& text) {
-  if (text == "none") return TiffCodec::kNone;
-  if (text == "deflate") return TiffCodec::kDeflate;
-  if (text == "zstd") return TiffCodec::kZstd;
-  return Status::error("TIFF compression '" + text + "' is not one of none, deflate, zstd");
 }
 
 const char* toString(FsyncPolicy policy) {
@@ -139,163 +119,6 @@ int writeAll(int fd, const void* data, std::size_t size) {
   }
   return 0;
 }
-
-// One-strip baseline TIFF in the host's byte order, written without libtiff
-// (which allocates about 13 blocks per file: TIFFClientOpen, its directory,
-// its codecs' state): the header, one directory, the strip right after it
-// (at tiffStripOffset()). The same tags as libtiff writes for such an image,
-// plus Predictor when compressed.
-constexpr std::uint16_t kTiffCompressionNone = 1;
-constexpr std::uint16_t kTiffCompressionAdobeDeflate = 8;
-constexpr std::uint16_t kTiffCompressionZstd = 50000;
-constexpr std::uint16_t kTiffPredictorHorizontal = 2;
-
-std::size_t tiffStripOffset(bool predictor) {
-  return 8 + 2 + (predictor ? 11 : 10) * 12 + 4;
-}
-
-void writeTiffDirectory(std::uint8_t* p, const cv::Mat& image, std::uint16_t compression,
-                        bool predictor, std::uint32_t stripBytes) {
-  constexpr std::uint16_t kShort = 3;
-  constexpr std::uint16_t kLong = 4;
-  auto put16 = [&](std::uint16_t v) {
-    std::memcpy(p, &v, 2);
-    p += 2;
-  };
-  auto put32 = [&](std::uint32_t v) {
-    std::memcpy(p, &v, 4);
-    p += 4;
-  };
-  auto entry = [&](std::uint16_t tag, std::uint16_t type, std::uint32_t value) {
-    put16(tag);
-    put16(type);
-    put32(1);
-    if (type == kShort) {
-      put16(static_cast<std::uint16_t>(value));  // left-justified in the 4-byte field
-      put16(0);
-    } else {
-      put32(value);
-    }
-  };
-  const bool little = std::endian::native == std::endian::little;
-  *p++ = little ? 'I' : 'M';
-  *p++ = little ? 'I' : 'M';
-  put16(42);
-  put32(8);
-  put16(predictor ? 11 : 10);
-  const auto rows = static_cast<std::uint32_t>(image.rows);
-  const auto offset = static_cast<std::uint32_t>(tiffStripOffset(predictor));
-  entry(256, kLong, static_cast<std::uint32_t>(image.cols));    // ImageWidth
-  entry(257, kLong, rows);                                      // ImageLength
-  entry(258, kShort, image.depth() == CV_16U ? 16 : 8);         // BitsPerSample
-  entry(259, kShort, compression);                              // Compression
-  entry(262, kShort, 1);                                        // Photometric: min is black
-  entry(273, kLong, offset);                                    // StripOffsets
-  entry(277, kShort, 1);                                        // SamplesPerPixel
-  entry(278, kLong, rows);                                      // RowsPerStrip
-  entry(279, kLong, stripBytes);                                // StripByteCounts
-  entry(284, kShort, 1);                                        // PlanarConfig: contiguous
-  if (predictor) entry(317, kShort, kTiffPredictorHorizontal);  // Predictor
-  put32(0);                                                     // no next directory
-}
-
-// Horizontal differencing (TIFF Predictor 2) of one row of `n` samples.
-template <typename T>
-void differenceRow(const T* in, T* out, int n) {
-  if (n <= 0) return;
-  out[0] = in[0];
-  for (int x = 1; x < n; ++x) out[x] = static_cast<T>(in[x] - in[x - 1]);
-}
-
-// Mono 8/16-bit frames as TIFF: uncompressed, or one strip with horizontal
-// differencing compressed through libdeflate (Adobe Deflate: a zlib stream,
-// as libtiff writes it with libdeflate) or libzstd, whose state (a
-// libdeflate compressor per level, a ZSTD_CCtx) is made for the first image
-// and kept for the next: after the first image of a size nothing is
-// allocated per image.
-// The borrowed frame is never modified (the predictor writes to staging).
-class TiffEncoder {
- public:
-  TiffEncoder() = default;
-  TiffEncoder(const TiffEncoder&) = delete;
-  TiffEncoder& operator=(const TiffEncoder&) = delete;
-  ~TiffEncoder() {
-    libdeflate_free_compressor(deflate_);
-    ZSTD_freeCCtx(zstd_);
-  }
-
-  // The file (at data()): its size, 0 on failure (error() says why).
-  std::size_t encode(const cv::Mat& image, TiffCodec codec, int level) {
-    error_ = nullptr;
-    const std::size_t rowBytes = static_cast<std::size_t>(image.cols) * image.elemSize();
-    const std::size_t dataBytes = rowBytes * static_cast<std::size_t>(image.rows);
-    const bool compressed = codec != TiffCodec::kNone;
-    const std::size_t offset = tiffStripOffset(compressed);
-    std::size_t bound = dataBytes;
-    if (codec == TiffCodec::kZstd) bound = ZSTD_compressBound(dataBytes);
-    if (codec == TiffCodec::kDeflate) {
-      if (deflate_ == nullptr || deflateLevel_ != level) {
-        libdeflate_free_compressor(deflate_);
-        deflate_ = libdeflate_alloc_compressor(level);
-        deflateLevel_ = level;
-      }
-      if (deflate_ == nullptr) return fail("libdeflate: cannot make a compressor");
-      bound = libdeflate_zlib_compress_bound(deflate_, dataBytes);
-    }
-    if (bound > 0xFFFFFFFFu - offset) return fail("image too large for a TIFF strip");
-    if (buffer_.size() < offset + bound) buffer_.resize(offset + bound);
-    std::uint8_t* strip = buffer_.data() + offset;
-    if (!compressed) {
-      for (int y = 0; y < image.rows; ++y) {
-        std::memcpy(strip + rowBytes * static_cast<std::size_t>(y), image.ptr(y), rowBytes);
-      }
-      writeTiffDirectory(buffer_.data(), image, kTiffCompressionNone, false,
-                         static_cast<std::uint32_t>(dataBytes));
-      return offset + dataBytes;
-    }
-    if (staging_.size() < dataBytes) staging_.resize(dataBytes);
-    for (int y = 0; y < image.rows; ++y) {
-      std::uint8_t* out = staging_.data() + rowBytes * static_cast<std::size_t>(y);
-      if (image.depth() == CV_16U) {
-        differenceRow(image.ptr<std::uint16_t>(y), reinterpret_cast<std::uint16_t*>(out),
-                      image.cols);
-      } else {
-        differenceRow(image.ptr<std::uint8_t>(y), out, image.cols);
-      }
-    }
-    std::size_t stripBytes = 0;
-    if (codec == TiffCodec::kZstd) {
-      if (zstd_ == nullptr) zstd_ = ZSTD_createCCtx();
-      if (zstd_ == nullptr) return fail("zstd: cannot create a compression context");
-      stripBytes = ZSTD_compressCCtx(zstd_, strip, bound, staging_.data(), dataBytes, level);
-      if (ZSTD_isError(stripBytes) != 0U) return fail(ZSTD_getErrorName(stripBytes));
-    } else {
-      stripBytes = libdeflate_zlib_compress(deflate_, staging_.data(), dataBytes, strip, bound);
-      if (stripBytes == 0) return fail("libdeflate: the strip did not fit its bound");
-    }
-    writeTiffDirectory(
-        buffer_.data(), image,
-        codec == TiffCodec::kZstd ? kTiffCompressionZstd : kTiffCompressionAdobeDeflate, true,
-        static_cast<std::uint32_t>(stripBytes));
-    return offset + stripBytes;
-  }
-
-  const std::uint8_t* data() const { return buffer_.data(); }
-  const char* error() const { return error_ != nullptr ? error_ : "unknown"; }
-
- private:
-  std::size_t fail(const char* why) {
-    error_ = why;
-    return 0;
-  }
-
-  std::vector<std::uint8_t> buffer_;
-  std::vector<std::uint8_t> staging_;
-  libdeflate_compressor* deflate_ = nullptr;
-  int deflateLevel_ = -1;
-  ZSTD_CCtx* zstd_ = nullptr;
-  const char* error_ = nullptr;
-};
 
 std::string utcStamp() {
   const std::time_t now = std::time(nullptr);
@@ -784,14 +607,46 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
 
 Status SessionWriter::write(const SetItem& item) {
   const FrameSet& set = item.aligned;
-  const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
-  const SetRecord& record = item.record;
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
   if (state_ == StorageState::kClosed) {
     ++counters_.setsNotStored;
     return Status::error("storage: write() after close() of '" + dir_.string() + "'");
   }
+  std::uint64_t pixelBytes = 0;
+  if (Status s = checkSet(item, &pixelBytes); !s) return s;
+  const std::int64_t now = monotonicNs();
+  if (Status s = admit(set, pixelBytes, now); !s) return s;
+
+  const auto seq = static_cast<unsigned long long>(set.seq);
+  im.placedCount = 0;
+  im.setBytes = 0;
+  SetFileNames names;
+  for (int i = 0; i < opt.cameras; ++i) {
+    std::snprintf(names.aligned[i], sizeof names.aligned[i], "%06llu.%s", seq, im.ext);
+    std::snprintf(names.raw[i], sizeof names.raw[i], "%06llu.%s", seq, im.rawExt);
+  }
+  if (Status s = placeFiles(item, names); !s) return s;
+  if (Status s = syncDirectories(set); !s) return s;
+  if (Status s = appendRow(item, names); !s) return s;
+  im.placedCount = 0;  // the set is stored: nothing to roll back from here on
+
+  ++counters_.setsWritten;
+  counters_.filesWritten += static_cast<std::uint64_t>(opt.cameras * (opt.rawEnabled ? 2 : 1));
+  if (state_ == StorageState::kError) state_ = StorageState::kWriting;
+  commitRow(set, now);
+  writePreview(set);
+  counters_.bytesWritten += im.setBytes;
+  im.largestSetBytes = std::max(im.largestSetBytes, onDisk(im.setBytes));
+  return Status::ok();
+}
+
+// The set is one the session can store: its cameras, its raw frames, its images.
+Status SessionWriter::checkSet(const SetItem& item, std::uint64_t* pixelBytes) {
+  const FrameSet& set = item.aligned;
+  const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
   if (set.cameras != opt.cameras) {
     return fail(
         set, EINVAL,
@@ -800,7 +655,6 @@ Status SessionWriter::write(const SetItem& item) {
   if (opt.rawEnabled && (raw == nullptr || raw->cameras != opt.cameras)) {
     return fail(set, EINVAL, "storage.raw is enabled but the set comes without its raw frames");
   }
-  std::uint64_t pixelBytes = 0;
   for (int pass = 0; pass < (opt.rawEnabled ? 2 : 1); ++pass) {
     const FrameSet& s = pass == 0 ? set : *raw;
     for (int i = 0; i < opt.cameras; ++i) {
@@ -811,12 +665,17 @@ Status SessionWriter::write(const SetItem& item) {
                     std::string(pass == 0 ? "" : "raw frame of ") + "camera " + std::to_string(i) +
                         ": no image, or not 8-bit or 16-bit mono");
       }
-      pixelBytes += onDisk(f->image.total() * f->image.elemSize());
+      *pixelBytes += onDisk(f->image.total() * f->image.elemSize());
     }
   }
+  return Status::ok();
+}
 
-  // Space: measured at most every freeCheckIntervalMs, estimated in between.
-  const std::int64_t now = monotonicNs();
+// Space: measured at most every freeCheckIntervalMs, estimated in between. An
+// error: the set is not stored (kFull).
+Status SessionWriter::admit(const FrameSet& set, std::uint64_t pixelBytes, std::int64_t now) {
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
   const std::uint64_t setEstimate = std::max(im.largestSetBytes, pixelBytes);
   refreshFreeSpace(now, false);
   if (state_ == StorageState::kFull) {
@@ -841,24 +700,21 @@ Status SessionWriter::write(const SetItem& item) {
     return Status::error("storage full: set " + std::to_string(set.seq) + " not stored (" +
                          lastError_ + ")");
   }
+  return Status::ok();
+}
 
-  const auto seq = static_cast<unsigned long long>(set.seq);
-  im.placedCount = 0;
-  im.setBytes = 0;
-
-  char names[kMaxCameras][24];
-  char rawNames[kMaxCameras][24];
-  for (int i = 0; i < opt.cameras; ++i) {
-    std::snprintf(names[i], sizeof names[i], "%06llu.%s", seq, im.ext);
-    std::snprintf(rawNames[i], sizeof rawNames[i], "%06llu.%s", seq, im.rawExt);
-  }
+Status SessionWriter::placeFiles(const SetItem& item, const SetFileNames& names) {
+  const FrameSet& set = item.aligned;
+  const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
   // The raw frames first, then the aligned ones: a set whose aligned files are
   // all in place has its raw frames too.
   for (int pass = opt.rawEnabled ? 1 : 0; pass >= 0; --pass) {
     const bool isRaw = pass == 1;
     const FrameSet& s = isRaw ? *raw : set;
     for (int i = 0; i < opt.cameras; ++i) {
-      const char* name = isRaw ? rawNames[i] : names[i];
+      const char* name = isRaw ? names.raw[i] : names.aligned[i];
       auto where = [&] {
         return "'" +
                (dir_ / (isRaw ? "raw" : "") / ("cam" + std::to_string(i)) / name)
@@ -883,7 +739,12 @@ Status SessionWriter::write(const SetItem& item) {
       }
     }
   }
+  return Status::ok();
+}
 
+Status SessionWriter::syncDirectories(const FrameSet& set) {
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
   // kEveryFrame: the renames are durable before the row that names them.
   if (opt.fsync == FsyncPolicy::kEveryFrame) {
     for (int i = 0; i < opt.cameras; ++i) {
@@ -902,8 +763,16 @@ Status SessionWriter::write(const SetItem& item) {
       }
     }
   }
+  return Status::ok();
+}
 
-  // The index row, formatted into the preallocated buffer, appended in one write.
+// The index row, formatted from the set's record into the preallocated
+// buffer; its length, 0 when it does not fit.
+std::size_t SessionWriter::formatRow(const SetItem& item, const SetFileNames& names) {
+  const FrameSet& set = item.aligned;
+  const SetRecord& record = item.record;
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
   char* p = im.row.data();
   char* const end = p + im.row.size();
   bool fits = appendNumber(p, end, set.seq);
@@ -926,7 +795,7 @@ Status SessionWriter::write(const SetItem& item) {
   }
   for (int i = 0; i < opt.cameras; ++i) {
     char rel[256];
-    std::snprintf(rel, sizeof rel, "cam%d/%s", i, names[i]);
+    std::snprintf(rel, sizeof rel, "cam%d/%s", i, names.aligned[i]);
     fits = fits && appendChar(p, end, ',') && appendText(p, end, rel);
   }
   if (opt.rawEnabled) {
@@ -934,12 +803,20 @@ Status SessionWriter::write(const SetItem& item) {
     fits = fits && appendChar(p, end, ',') && appendNumber(p, end, record.disparityPx);
     for (int i = 0; i < opt.cameras; ++i) {
       char rel[256];
-      std::snprintf(rel, sizeof rel, "raw/cam%d/%s", i, rawNames[i]);
+      std::snprintf(rel, sizeof rel, "raw/cam%d/%s", i, names.raw[i]);
       fits = fits && appendChar(p, end, ',') && appendText(p, end, rel);
     }
   }
   fits = fits && appendChar(p, end, '\n');
-  if (!fits) return fail(set, EOVERFLOW, "index row too long");
+  return fits ? static_cast<std::size_t>(p - im.row.data()) : 0;
+}
+
+// Appends the row in one write; a partial append is cut back.
+Status SessionWriter::appendRow(const SetItem& item, const SetFileNames& names) {
+  const FrameSet& set = item.aligned;
+  Impl& im = *impl_;
+  const std::size_t rowBytes = formatRow(item, names);
+  if (rowBytes == 0) return fail(set, EOVERFLOW, "index row too long");
   auto indexPath = [&] { return "'" + (dir_ / "index.csv").string() + "'"; };
   if (im.indexTorn) {
     if (::ftruncate(im.indexFd, im.indexSize) != 0) {
@@ -948,7 +825,6 @@ Status SessionWriter::write(const SetItem& item) {
     }
     im.indexTorn = false;
   }
-  const auto rowBytes = static_cast<std::size_t>(p - im.row.data());
   const ssize_t n = ::write(im.indexFd, im.row.data(), rowBytes);
   if (n != static_cast<ssize_t>(rowBytes)) {
     const int err = n < 0 ? errno : ENOSPC;  // a short append: the device is full
@@ -959,14 +835,14 @@ Status SessionWriter::write(const SetItem& item) {
   im.indexSize += static_cast<off_t>(rowBytes);
   im.setBytes += rowBytes;
   im.writtenSinceCheck += rowBytes;
-  im.placedCount = 0;  // the set is stored: nothing to roll back from here on
+  return Status::ok();
+}
 
-  ++counters_.setsWritten;
-  counters_.filesWritten += static_cast<std::uint64_t>(opt.cameras * (opt.rawEnabled ? 2 : 1));
-  if (state_ == StorageState::kError) state_ = StorageState::kWriting;
-
-  // Durability of the row (the set stays stored if this fails: its files and row
-  // are in place, only the flush failed).
+// Durability of the row (the set stays stored if this fails: its files and row
+// are in place, only the flush failed).
+void SessionWriter::commitRow(const FrameSet& set, std::int64_t now) {
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
   int syncErr = 0;
   if (opt.fsync == FsyncPolicy::kEveryFrame) {
     ++counters_.syncs;
@@ -983,8 +859,13 @@ Status SessionWriter::write(const SetItem& item) {
                  "': " + errnoText(syncErr);
     spdlog::error("{}", lastError_);
   }
+}
 
-  // The preview is not named by the index: a failed one costs only itself.
+// The preview is not named by the index: a failed one costs only itself.
+void SessionWriter::writePreview(const FrameSet& set) {
+  Impl& im = *impl_;
+  const StorageOptions& opt = im.options;
+  const auto seq = static_cast<unsigned long long>(set.seq);
   if (opt.previewEvery > 0 &&
       (!im.previewWritten || set.seq % static_cast<std::uint64_t>(opt.previewEvery) == 0)) {
     cv::Mat ref = set.frames[0]->image;
@@ -1031,10 +912,6 @@ Status SessionWriter::write(const SetItem& item) {
       }
     }
   }
-
-  counters_.bytesWritten += im.setBytes;
-  im.largestSetBytes = std::max(im.largestSetBytes, onDisk(im.setBytes));
-  return Status::ok();
 }
 
 Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {

@@ -12,19 +12,13 @@
 #include "daemon/core/frame_set.h"
 #include "daemon/core/set_item.h"
 #include "daemon/core/status.h"
+#include "daemon/storage/tiff_encoder.h"
 
 namespace alignd {
 
 enum class ImageFormat : std::uint8_t { kPgm, kTiff, kPng };
 const char* toString(ImageFormat format);
 Result<ImageFormat> parseImageFormat(const std::string& text);  // "pgm" | "tiff" | "png"
-
-// Compression inside a TIFF frame file (all lossless: Adobe Deflate through
-// libdeflate, zstd through libzstd, with the horizontal-differencing predictor when
-// compressed; files libtiff reads).
-enum class TiffCodec : std::uint8_t { kNone, kDeflate, kZstd };
-const char* toString(TiffCodec codec);
-Result<TiffCodec> parseTiffCodec(const std::string& text);  // "none" | "deflate" | "zstd"
 
 // When the writer asks the kernel to put data on the device. What a crash or a
 // power cut can cost under each policy:
@@ -163,6 +157,20 @@ class SessionWriter {
  private:
   SessionWriter() = default;
   struct Impl;
+  // The file names of one set, per camera ("<seq>.<ext>").
+  struct SetFileNames {
+    char aligned[kMaxCameras][24];
+    char raw[kMaxCameras][24];
+  };
+  // The steps of write(), in order.
+  Status checkSet(const SetItem& item, std::uint64_t* pixelBytes);
+  Status admit(const FrameSet& set, std::uint64_t pixelBytes, std::int64_t now);
+  Status placeFiles(const SetItem& item, const SetFileNames& names);
+  Status syncDirectories(const FrameSet& set);
+  std::size_t formatRow(const SetItem& item, const SetFileNames& names);
+  Status appendRow(const SetItem& item, const SetFileNames& names);
+  void commitRow(const FrameSet& set, std::int64_t now);
+  void writePreview(const FrameSet& set);
   Status fail(const FrameSet& set, int err, std::string what);
   bool refreshFreeSpace(std::int64_t nowNs, bool force);
   std::unique_ptr<Impl> impl_;
