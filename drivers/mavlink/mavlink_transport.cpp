@@ -4,6 +4,7 @@
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <pthread.h>
 #include <sys/eventfd.h>
 #include <sys/socket.h>
 #include <termios.h>
@@ -215,6 +216,7 @@ ssize_t Transport::receiveDatagram(std::uint8_t* data, std::size_t size) {
 }
 
 void Transport::run(MessageSink* sink) {
+  pthread_setname_np(pthread_self(), "alignd-mavlink");
   // One UDP datagram is at most 64 KiB; a serial read returns what the driver holds.
   std::array<std::uint8_t, 65536> buffer;
   std::array<pollfd, 2> fds{pollfd{fd_, POLLIN, 0}, pollfd{wakeFd_, POLLIN, 0}};

@@ -43,7 +43,8 @@ struct TransportStats {
 // the endpoint (throws std::runtime_error naming it on failure) and starts the
 // thread; stop() wakes the thread through an eventfd and joins it; the
 // destructor stops. The sink is borrowed: it must outlive the running state.
-// Receipt times are CLOCK_MONOTONIC, taken when a read returns.
+// Receipt times are CLOCK_MONOTONIC, taken when a read returns. The thread is
+// named alignd-mavlink.
 //
 // Thread safety: start()/stop() from one controlling thread; stats() and
 // parserStats() from any thread. The thread allocates nothing after start.
