@@ -22,3 +22,9 @@ alignd_add_gtest(test_telemetry_status
   SOURCES telemetry_status_test.cpp
   LIBS alignd::telemetry
   LABELS "unit")
+
+# The height above the ground from a pose: source order, staleness, attitude.
+alignd_add_gtest(test_ground_height
+  SOURCES ground_height_test.cpp
+  LIBS alignd::telemetry
+  LABELS "unit")
