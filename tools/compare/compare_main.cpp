@@ -66,6 +66,7 @@
 #include "daemon/align/rig_aligner.h"
 #include "tools/simulate/ground_scene.h"
 #include "tools/simulate/ground_truth.h"
+#include "tools/simulate/progress.h"
 #include "tools/simulate/ray_caster.h"
 
 namespace fs = std::filesystem;
@@ -497,6 +498,7 @@ int main(int argc, char** argv) {
   int trackerRuns = 0, rebuilds = 0;
 
   cv::Mat out0(size, CV_8UC1), out1(size, CV_8UC1), rect1(size, CV_8UC1);
+  sim::ProgressLine progress;
   for (const sim::GroundTruthRow& row : truth.value()) {
     char name[32];
     std::snprintf(name, sizeof name, "%06d.png", row.frame);
@@ -678,10 +680,10 @@ int main(int argc, char** argv) {
     for (std::size_t i = 0; i < steps.size(); ++i) {
       steps[(static_cast<std::size_t>(row.frame) + i) % steps.size()]();
     }
-    std::printf("\rframe %d/%zu", row.frame + 1, truth->size());
-    std::fflush(stdout);
+    progress.step(row.frame + 1, static_cast<int>(truth->size()), "frame %d/%zu", row.frame + 1,
+                  truth->size());
   }
-  std::printf("\n");
+  progress.finish();
 
   std::ofstream pairs(out / "pairs.csv");
   pairs << "method,frame,group,time_ms,ssim_whole,ssim_overlap,epe_mean_px,epe_p95_px,"

@@ -23,6 +23,7 @@
 #include "tools/simulate/flight_plan.h"
 #include "tools/simulate/ground_scene.h"
 #include "tools/simulate/ground_truth.h"
+#include "tools/simulate/progress.h"
 #include "tools/simulate/ray_caster.h"
 #include "tools/simulate/reference_rig.h"
 
@@ -235,6 +236,7 @@ int main(int argc, char** argv) {
   const RayCaster caster(rig, supersample);
   const int digits = 6;
   std::vector<GroundTruthRow> truth;
+  ProgressLine progress;
   for (const FlightFrame& f : frames) {
     for (int c = 0; c < 2; ++c) {
       const cv::Mat image =
@@ -254,11 +256,10 @@ int main(int argc, char** argv) {
     row.pitchDeg = f.pitchDeg;
     row.yawDeg = f.yawDeg;
     truth.push_back(row);
-    std::printf("\rframe %d/%d  altitude %.1f m  disparity %.3f px", f.frame + 1, flight.frames,
-                f.altitudeM, row.trueDisparityPx);
-    std::fflush(stdout);
+    progress.step(f.frame + 1, flight.frames, "frame %d/%d  altitude %.1f m  disparity %.3f px",
+                  f.frame + 1, flight.frames, f.altitudeM, row.trueDisparityPx);
   }
-  std::printf("\n");
+  progress.finish();
   for (const char* sub : {"cam0", "cam1"}) {
     if (Status st = writeTimestamps(out / sub / "timestamps.csv", frames); !st) {
       return fail(st.message());
@@ -301,12 +302,11 @@ int main(int argc, char** argv) {
       }
       board << "{"
             << "R" << cv::Mat(pose.R) << "t" << cv::Mat(pose.t) << "}";
-      std::printf("\rchessboard %d/%d", k + 1, chessboardPairs);
-      std::fflush(stdout);
+      progress.step(k + 1, chessboardPairs, "chessboard %d/%d", k + 1, chessboardPairs);
     }
     board << "]";
     board.release();
-    std::printf("\n");
+    progress.finish();
   }
   if (charucoPairs > 0) {
     const CharucoSpec spec;
@@ -341,12 +341,11 @@ int main(int argc, char** argv) {
       }
       board << "{"
             << "R" << cv::Mat(pose.R) << "t" << cv::Mat(pose.t) << "}";
-      std::printf("\rcharuco %d/%d", k + 1, charucoPairs);
-      std::fflush(stdout);
+      progress.step(k + 1, charucoPairs, "charuco %d/%d", k + 1, charucoPairs);
     }
     board << "]";
     board.release();
-    std::printf("\n");
+    progress.finish();
   }
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
