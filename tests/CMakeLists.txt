@@ -25,9 +25,10 @@ add_custom_target(alignd_sanitizer_tests)
 function(alignd_add_gtest name)
   cmake_parse_arguments(ARG "" "TIMEOUT;RESOURCE_LOCK;COST" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
-  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
-  target_compile_definitions(${name} PRIVATE
-    ALIGND_SOURCE_DIR="${PROJECT_SOURCE_DIR}" ALIGND_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  # The tree's directories come from alignd_test_paths (tests/support/paths.h),
+  # not from definitions here: the test's objects do not depend on the path.
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} alignd_test_paths GTest::gtest
+                        GTest::gtest_main)
   alignd_set_warnings(${name})
   # The test's own code is compiled at a lower level than the code under test
   # (in the libraries it links, which keep the build's): test code is two

@@ -14,6 +14,8 @@
 #include <stdexcept>
 #include <thread>
 
+#include "tests/support/paths.h"
+
 namespace alignd::test {
 
 TempDir::TempDir(const std::string& prefix) {

@@ -22,6 +22,7 @@
 
 #include "daemon/storage/session_writer.h"
 #include "tests/integration/aravis/fake_gige_rig.h"
+#include "tests/support/paths.h"
 #include "tests/support/process.h"
 
 namespace alignd {

@@ -25,6 +25,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tests/integration/health/test_support.h"
+#include "tests/support/paths.h"
 
 extern char** environ;
 

@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "tests/integration/health/daemon_support.h"
+#include "tests/support/paths.h"
 
 namespace alignd {
 namespace {

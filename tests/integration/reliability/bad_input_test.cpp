@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "tests/integration/reliability/reliability_support.h"
+#include "tests/support/paths.h"
 #include "tests/support/process.h"
 
 namespace alignd {

@@ -23,6 +23,7 @@
 #include "daemon/telemetry/pose_history.h"
 #include "drivers/mavlink/mavlink_transport.h"
 #include "drivers/mavlink/tlog_reader.h"
+#include "tests/support/paths.h"
 #include "tests/support/process.h"
 
 namespace alignd::mavlink {

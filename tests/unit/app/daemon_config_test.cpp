@@ -1,4 +1,5 @@
 #include "daemon/app/daemon_config.h"
+#include "tests/support/paths.h"
 
 #include <fstream>
 #include <string>

@@ -23,6 +23,7 @@
 #include "daemon/app/provenance.h"
 #include "daemon/core/frame_pool.h"
 #include "daemon/storage/session_writer.h"
+#include "tests/support/paths.h"
 
 namespace alignd {
 namespace {

@@ -18,6 +18,7 @@
 #include "drivers/source_registry.h"
 #ifdef ALIGND_HAVE_GPIO
 #include "drivers/gpio/gpio_config.h"
+#include "tests/support/paths.h"
 #endif
 
 namespace alignd {

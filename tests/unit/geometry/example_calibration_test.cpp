@@ -6,6 +6,7 @@
 
 #include "daemon/align/calibration.h"
 #include "daemon/align/rig_aligner.h"
+#include "tests/support/paths.h"
 #include "tools/simulate/reference_rig.h"
 
 namespace alignd {

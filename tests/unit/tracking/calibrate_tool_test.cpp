@@ -20,6 +20,7 @@
 
 #include "daemon/align/calibration.h"
 #include "daemon/align/rig_aligner.h"
+#include "tests/support/paths.h"
 #include "tests/support/process.h"
 
 namespace fs = std::filesystem;
