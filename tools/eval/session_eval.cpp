@@ -26,10 +26,12 @@ namespace fs = std::filesystem;
 namespace {
 
 // How far (mean absolute difference over the valid overlap, as a fraction of
-// full scale) the session's reference frame may be from the raw frame
-// remapped here: remap implementations round differently by a DN or so; a
-// different frame or calibration differs by tens.
-constexpr double kMaxReferenceDifference = 0.01;
+// full scale: 0.5 DN of 8 bits) a session's frame may be from its raw frame
+// remapped here through its camera's maps: alignd's kernels (fast and
+// cv::remap, either mode) measured 0.000003 DN from them on the end-to-end
+// flight; maps 0.5 px off differ by 1.6-1.9 DN, a different frame or
+// calibration by tens.
+constexpr double kMaxImageDifference = 0.002;
 
 Result<fs::path> findSessionDir(const fs::path& dir) {
   std::error_code ec;
@@ -221,29 +223,40 @@ Result<SessionEvaluation> evaluateSession(const EvalOptions& options) {
       rawFrames.push_back(std::move(r).value());
     }
 
-    // The session's reference frame must be this raw frame through these
+    // Every camera's aligned frame must be its raw frame through its own
     // maps: otherwise the session came from another flight, calibration or
-    // alpha, and every number below would be meaningless.
-    cv::Mat expected(size, rawFrames[0].type());
-    if (!maps->maps[0].apply(rawFrames[0], expected)) {
-      return Status::error(at + ": cannot remap raw frame '" + raw[0][pos].string() + "'");
-    }
-    if (expected.type() != aligned[0].type()) {
-      return Status::error(at + ": aligned frame '" + (out.sessionDir / row.files[0]).string() +
-                           "' has another bit depth than raw frame '" + raw[0][pos].string() + "'");
-    }
-    const double fullScale = expected.depth() == CV_8U ? 255.0 : 65535.0;
-    const double diff =
-        cv::mean(cv::abs(expected(maps->validOverlap) - aligned[0](maps->validOverlap)))[0];
-    if (diff > kMaxReferenceDifference * fullScale) {
-      return Status::error(at + ": aligned frame '" + (out.sessionDir / row.files[0]).string() +
-                           "' is not raw frame '" + raw[0][pos].string() +
-                           "' aligned with this calibration (mean difference " + fixed(diff, 2) +
-                           " DN): was the session made from this flight and calibration?");
+    // alpha (or a camera's frame was written with another camera's or
+    // another disparity's maps), and every number below would be
+    // meaningless. The end-point error is a property of those maps.
+    std::vector<double> differences;
+    for (int c = 0; c < cameras; ++c) {
+      const auto ci = static_cast<std::size_t>(c);
+      const fs::path file = out.sessionDir / row.files[ci];
+      cv::Mat expected(size, rawFrames[ci].type());
+      if (!maps->maps[ci].apply(rawFrames[ci], expected)) {
+        return Status::error(at + ": cannot remap raw frame '" + raw[ci][pos].string() + "'");
+      }
+      if (expected.type() != aligned[ci].type()) {
+        return Status::error(at + ": aligned frame '" + file.string() +
+                             "' has another bit depth than raw frame '" + raw[ci][pos].string() +
+                             "'");
+      }
+      const double fullScale = expected.depth() == CV_8U ? 255.0 : 65535.0;
+      const double diff =
+          cv::mean(cv::abs(expected(maps->validOverlap) - aligned[ci](maps->validOverlap)))[0];
+      if (diff > kMaxImageDifference * fullScale) {
+        return Status::error(at + ": aligned frame '" + file.string() + "' is not raw frame '" +
+                             raw[ci][pos].string() + "' through camera " + std::to_string(c) +
+                             "'s maps at disparity_px " + fixed(row.disparityPx, 4) +
+                             " (mean difference " + fixed(diff, 2) +
+                             " DN): was the session made from this flight and calibration?");
+      }
+      differences.push_back(diff);
     }
 
     FrameEvaluation fe;
-    fe.referenceDifferenceDn = diff;
+    fe.referenceDifferenceDn = differences[0];
+    fe.imageDifferenceDn.assign(differences.begin() + 1, differences.end());
     fe.seq = row.seq;
     fe.truthFrame = gt.frame;
     fe.disparityPx = row.disparityPx;
@@ -327,6 +340,7 @@ std::string formatJson(const SessionEvaluation& e) {
     for (std::size_t i = 0; i < f.epe.size(); ++i) {
       cams.push_back({{"camera", i + 1},
                       {"epe", stats(f.epe[i])},
+                      {"image_difference_dn", number(f.imageDifferenceDn[i])},
                       {"ssim_before", number(f.ssimBefore[i])},
                       {"ssim_after", number(f.ssimAfter[i])}});
     }

@@ -39,6 +39,9 @@ struct FrameEvaluation {
   // overlap (DN): near 0 when the session was made from this flight with this
   // calibration.
   double referenceDifferenceDn = 0.0;
+  // The same for each non-reference camera: its aligned frame against its raw
+  // frame through its own maps at the row's disparity.
+  std::vector<double> imageDifferenceDn;
   std::vector<EpeStats> epe;
   std::vector<double> ssimBefore;  // raw frames, over the valid overlap rectangle
   std::vector<double> ssimAfter;   // aligned frames, over the valid overlap
@@ -61,8 +64,8 @@ struct SessionEvaluation {
 // (calibration, ground truth, raw frames), rebuilds the maps alignd used for
 // each row's disparity_px, and measures every set. Errors name the file and
 // the reason (a missing file, a row that matches no ground-truth frame, a
-// size or camera-count mismatch, a reference frame that is not the raw frame
-// aligned with this calibration).
+// size or camera-count mismatch, a camera's frame that is not its raw frame
+// through its own maps at the row's disparity).
 Result<SessionEvaluation> evaluateSession(const EvalOptions& options);
 
 // A few lines for a person.

@@ -81,11 +81,12 @@ class SessionEval : public ::testing::Test {
     delete truthRows_;
   }
 
-  // Aligns the flight with `disparity(frame)` and writes it as alignd would.
-  // Returns the session directory.
+  // Aligns the flight with `disparity(frame)` and writes it as alignd would
+  // (camera 1 with the maps of `camera1OffsetPx` more disparity than the
+  // index says, when not 0). Returns the session directory.
   template <typename Disparity>
   static fs::path writeSession(const std::string& name, Disparity disparity,
-                               std::int64_t timeOffsetNs = 0) {
+                               std::int64_t timeOffsetNs = 0, double camera1OffsetPx = 0.0) {
     Result<RigCalibration> cal = loadCalibration((*truth_ / "calibration.yml").string());
     EXPECT_TRUE(cal);
     Result<RigAligner> a = RigAligner::create(cal.value());
@@ -102,6 +103,8 @@ class SessionEval : public ::testing::Test {
       const double d = disparity(f);
       std::unique_ptr<MapSet> maps = a->buildMaps(d);
       EXPECT_TRUE(maps);
+      std::unique_ptr<MapSet> maps1 = a->buildMaps(d + camera1OffsetPx);
+      EXPECT_TRUE(maps1);
       Frame frames[2];
       FrameSet set;
       set.seq = static_cast<std::uint64_t>(f);
@@ -111,7 +114,8 @@ class SessionEval : public ::testing::Test {
       for (int c = 0; c < 2; ++c) {
         const cv::Mat& raw = (*raw_)[static_cast<std::size_t>(c)][static_cast<std::size_t>(f)];
         frames[c].image.create(a->outputSize(), raw.type());
-        EXPECT_TRUE(maps->maps[static_cast<std::size_t>(c)].apply(raw, frames[c].image));
+        const MapSet& used = c == 1 ? *maps1 : *maps;
+        EXPECT_TRUE(used.maps[static_cast<std::size_t>(c)].apply(raw, frames[c].image));
         frames[c].info.camera = c;
         frames[c].info.timestampNs = kT0 + f * kPeriod + timeOffsetNs;
         set.frames[static_cast<std::size_t>(c)] = &frames[c];
@@ -239,6 +243,37 @@ TEST_F(SessionEval, BadInputNamesTheCause) {
   ASSERT_FALSE(o);
   EXPECT_NE(o.message().find("'" + ref0.string() + "' is not raw frame"), std::string::npos)
       << o.message();
+}
+
+// Camera 1's file is checked against its own raw frame through its own maps,
+// not only camera 0's: written with the maps of another disparity (0.5 px, a
+// quarter of what the end-to-end tests allow) while the index names the
+// true one, the session is refused, naming that file.
+TEST_F(SessionEval, ACameraFileWrittenWithOtherMapsIsCaught) {
+  const fs::path session = writeSession(
+      "camera1-off",
+      [](int f) { return (*truthRows_)[static_cast<std::size_t>(f)].trueDisparityPx; }, 0, 0.5);
+  Result<std::vector<IndexRow>> index = readIndex(session / "index.csv");
+  ASSERT_TRUE(index && !index->empty());
+  Result<eval::SessionEvaluation> e = eval::evaluateSession(optionsFor(session));
+  ASSERT_FALSE(e) << "camera 1 written 0.5 px off measured as aligned";
+  const fs::path cam1 = session / index->at(0).files[1];
+  EXPECT_NE(e.message().find("'" + cam1.string() + "' is not raw frame"), std::string::npos)
+      << e.message();
+  EXPECT_NE(e.message().find("through camera 1's maps"), std::string::npos) << e.message();
+
+  // Written with its own maps, each camera's file differs from its raw frame
+  // through them by remap rounding only.
+  const fs::path good = writeSession("camera1-good", [](int f) {
+    return (*truthRows_)[static_cast<std::size_t>(f)].trueDisparityPx;
+  });
+  Result<eval::SessionEvaluation> g = eval::evaluateSession(optionsFor(good));
+  ASSERT_TRUE(g) << g.message();
+  for (const eval::FrameEvaluation& f : g->frames) {
+    ASSERT_EQ(f.imageDifferenceDn.size(), 1u);
+    EXPECT_LT(f.imageDifferenceDn[0], 0.5) << "seq " << f.seq;
+    EXPECT_LT(f.referenceDifferenceDn, 0.5) << "seq " << f.seq;
+  }
 }
 
 }  // namespace
