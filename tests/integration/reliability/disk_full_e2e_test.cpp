@@ -3,8 +3,9 @@
 // health socket (the real alignctl --json): it enters storage_full, keeps
 // pairing and aligning, counts the sets it could not store, leaves no partial
 // file and an index that matches the files, and when the ballast is deleted it
-// resumes writing by itself. Mounting needs root or CAP_SYS_ADMIN; the test
-// skips with the reason where that is not permitted.
+// resumes writing by itself. The tmpfs is mounted in a mount namespace of the
+// test's own (with a user namespace where mounting is not permitted: any user
+// runs it); the test fails where neither can be entered.
 
 #include <gtest/gtest.h>
 #include <sys/mount.h>
@@ -21,6 +22,7 @@
 #include <vector>
 
 #include "tests/integration/reliability/reliability_support.h"
+#include "tests/support/private_mounts.h"
 #include "tests/support/process.h"
 
 namespace alignd {
@@ -29,6 +31,10 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using test::TempDir;
+
+// Before main, while the process has one thread (alignd and alignctl, its
+// children, inherit the namespaces).
+const std::string kPrivateMounts = test::enterPrivateMounts();
 
 constexpr int kWidth = 640;
 constexpr int kHeight = 512;
@@ -107,7 +113,8 @@ TEST(DiskFullEndToEnd, StorageFullIsReportedCountedAndLeftByItselfWhenSpaceIsFre
   TempDir mnt("alignd-tmpfs");
   Tmpfs fsys(mnt.path(), "8m");
   if (!fsys.mounted()) {
-    GTEST_SKIP() << "cannot mount a tmpfs (" << fsys.error() << "): needs root or CAP_SYS_ADMIN";
+    FAIL() << "cannot mount a tmpfs: " << fsys.error()
+           << (kPrivateMounts.empty() ? "" : " (" + kPrivateMounts + ")");
   }
   const fs::path f = test::cachedFlight(
       {"--frames", std::to_string(kRendered), "--altitude", "80", "--width", std::to_string(kWidth),

@@ -20,11 +20,17 @@
 
 #include "daemon/core/frame_pool.h"
 #include "daemon/storage/session_writer.h"
+#include "tests/support/private_mounts.h"
 
 namespace alignd {
 namespace {
 
 namespace fs = std::filesystem;
+
+// Before main, while the process has one thread: a mount namespace (and a user
+// namespace where mounting is not permitted), so that the tmpfs mounts as any
+// user.
+const std::string kPrivateMounts = test::enterPrivateMounts();
 
 constexpr int kCameras = 2;
 const cv::Size kSize(256, 256);  // 128 KiB per 16-bit frame, 256 KiB per set
@@ -50,8 +56,8 @@ class DiskFull : public ::testing::TestWithParam<Case> {
     fs::create_directories(mnt_);
     if (::mount("tmpfs", mnt_.c_str(), "tmpfs", 0, "size=8m,mode=0755") != 0) {
       const int err = errno;
-      GTEST_SKIP() << "cannot mount an 8 MiB tmpfs on " << mnt_ << " (needs root or "
-                   << "CAP_SYS_ADMIN): " << std::strerror(err);
+      FAIL() << "cannot mount an 8 MiB tmpfs on " << mnt_ << ": " << std::strerror(err)
+             << (kPrivateMounts.empty() ? "" : " (" + kPrivateMounts + ")");
     }
     mounted_ = true;
   }
