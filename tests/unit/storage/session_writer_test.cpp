@@ -1,15 +1,19 @@
 #include "daemon/storage/session_writer.h"
 
+#include <dlfcn.h>
 #include <sys/mount.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <memory>
+#include <mutex>
+#include <ostream>
 #include <set>
 #include <string>
 #include <vector>
@@ -21,11 +25,59 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "daemon/core/frame_pool.h"
+#include "tests/support/private_mounts.h"
+
+// The flushes this process asks the kernel for, seen from outside the writer:
+// fsync, fdatasync and syncfs are defined here, in the test executable, so the
+// writer's calls (a static library linked in) come here first; each call is
+// recorded with the path of its descriptor, then passed to the C library.
+namespace {
+std::mutex syncMutex;
+std::vector<std::string> syncCalls;  // "call path"
+bool recordSyncs = false;
+
+int recordSync(const char* call, int fd) {
+  std::lock_guard<std::mutex> lock(syncMutex);
+  if (recordSyncs) {
+    char path[4096];
+    const std::string link = "/proc/self/fd/" + std::to_string(fd);
+    const ssize_t n = ::readlink(link.c_str(), path, sizeof path - 1);
+    syncCalls.push_back(std::string(call) + " " +
+                        (n > 0 ? std::string(path, static_cast<std::size_t>(n)) : "?"));
+  }
+  return 0;
+}
+
+template <typename Fn>
+Fn next(const char* name) {
+  return reinterpret_cast<Fn>(::dlsym(RTLD_NEXT, name));
+}
+}  // namespace
+
+extern "C" int fsync(int fd) {
+  static const auto real = next<int (*)(int)>("fsync");
+  recordSync("fsync", fd);
+  return real(fd);
+}
+extern "C" int fdatasync(int fd) {
+  static const auto real = next<int (*)(int)>("fdatasync");
+  recordSync("fdatasync", fd);
+  return real(fd);
+}
+extern "C" int syncfs(int fd) noexcept {
+  static const auto real = next<int (*)(int)>("syncfs");
+  recordSync("syncfs", fd);
+  return real(fd);
+}
 
 namespace alignd {
 namespace {
 
 namespace fs = std::filesystem;
+
+// Before main, while the process has one thread: the tmpfs mounts below work
+// as any user (a mount namespace, and a user namespace where needed).
+const std::string kPrivateMounts = test::enterPrivateMounts();
 
 class StorageTest : public ::testing::Test {
  protected:
@@ -276,7 +328,8 @@ TEST_F(StorageTest, ReadOnlyRootIsAnErrorNamingThePath) {
   if (geteuid() == 0) {
     // Permission bits do not stop root: use a read-only mount.
     root = mountTmpfs("ro", "size=64k,mode=0755");
-    if (root.empty()) GTEST_SKIP() << "cannot mount a tmpfs: " << std::strerror(errno);
+    ASSERT_FALSE(root.empty()) << "cannot mount a tmpfs: " << std::strerror(errno) << " "
+                               << kPrivateMounts;
     ASSERT_EQ(::mount(nullptr, root.c_str(), nullptr, MS_REMOUNT | MS_RDONLY, nullptr), 0)
         << std::strerror(errno);
   } else {
@@ -295,9 +348,8 @@ TEST_F(StorageTest, ReadOnlyRootIsAnErrorNamingThePath) {
 
 TEST_F(StorageTest, FullFilesystemLeavesNoPartialFileAndNoRow) {
   const fs::path root = mountTmpfs("full", "size=1m");
-  if (root.empty()) {
-    GTEST_SKIP() << "cannot mount a 1 MiB tmpfs (needs root): " << std::strerror(errno);
-  }
+  ASSERT_FALSE(root.empty()) << "cannot mount a 1 MiB tmpfs: " << std::strerror(errno) << " "
+                             << kPrivateMounts;
   // 2 cameras x 128 KiB per set: the eighth set cannot fit in 1 MiB.
   FramePool pool(4, cv::Size(256, 256), CV_16UC1);
   StorageOptions o = options(root);
@@ -486,13 +538,69 @@ TEST_F(StorageTest, CompressedTiffIsTaggedAndLeavesTheFrameUntouched) {
 struct PolicyCase {
   FsyncPolicy policy;
   std::int64_t intervalMs;
-  std::uint64_t afterOpen, perSet;
+  std::vector<std::string> atOpen, perSet;  // flushes, as named by flushed() below
 };
 
-class StoragePolicies : public StorageTest, public ::testing::WithParamInterface<PolicyCase> {};
+void PrintTo(const PolicyCase& c, std::ostream* os) {
+  *os << toString(c.policy) << ", interval " << c.intervalMs << " ms";
+}
 
-// The policies are a count of flush calls per set; what each guarantees is in
-// the header. (A power cut cannot be produced here; the call counts can.)
+class StoragePolicies : public StorageTest, public ::testing::WithParamInterface<PolicyCase> {
+ protected:
+  void SetUp() override {
+    StorageTest::SetUp();
+    std::lock_guard<std::mutex> lock(syncMutex);
+    syncCalls.clear();
+    recordSyncs = true;
+  }
+  void TearDown() override {
+    {
+      std::lock_guard<std::mutex> lock(syncMutex);
+      recordSyncs = false;
+    }
+    StorageTest::TearDown();
+  }
+  // The flushes recorded since the last call, sorted, each as its call and
+  // what it flushed: root/, session/, cam0/ (a directory), cam0/frame (a
+  // frame file, or its temporary before the rename), index.csv.
+  std::vector<std::string> flushed(const fs::path& session) {
+    std::vector<std::string> calls;
+    {
+      std::lock_guard<std::mutex> lock(syncMutex);
+      calls.swap(syncCalls);
+    }
+    const fs::path root = fs::canonical(dir_);
+    const fs::path sess = fs::canonical(session);
+    std::vector<std::string> out;
+    for (const std::string& c : calls) {
+      const auto blank = c.find(' ');
+      const fs::path p = c.substr(blank + 1);
+      std::string what = p.string();
+      if (p == root) {
+        what = "root/";
+      } else if (p == sess) {
+        what = "session/";
+      } else if (p.parent_path() == sess && p.filename() == "index.csv") {
+        what = "index.csv";
+      } else if (p.parent_path() == sess) {
+        what = p.filename().string() + "/";
+      } else if (p.parent_path().parent_path() == sess) {
+        what = p.parent_path().filename().string() + "/frame";
+      }
+      out.push_back(c.substr(0, blank) + " " + what);
+    }
+    std::sort(out.begin(), out.end());
+    return out;
+  }
+};
+
+std::vector<std::string> sorted(std::vector<std::string> v) {
+  std::sort(v.begin(), v.end());
+  return v;
+}
+
+// What each policy flushes, observed at the system calls (the header says
+// what each guarantees; a power cut cannot be produced here, the flushes can).
 TEST_P(StoragePolicies, FlushesWhatThePolicySays) {
   const PolicyCase c = GetParam();
   FramePool pool(2, cv::Size(16, 8), CV_8UC1);
@@ -501,16 +609,22 @@ TEST_P(StoragePolicies, FlushesWhatThePolicySays) {
   o.fsyncIntervalMs = c.intervalMs;
   auto w = SessionWriter::open(o);
   ASSERT_TRUE(w.isOk()) << w.message();
-  EXPECT_EQ(w.value()->counters().syncs, c.afterOpen);
+  const fs::path session = w.value()->sessionDir();
+  std::uint64_t expected = c.atOpen.size();
+  EXPECT_EQ(flushed(session), sorted(c.atOpen)) << "at open";
   for (std::uint64_t seq = 0; seq < 3; ++seq) {
     std::vector<cv::Mat> images;
     FrameSet set = makeSet(pool, 2, seq, images);
     ASSERT_TRUE(w.value()->write(set).isOk());
     releaseSet(pool, set);
+    EXPECT_EQ(flushed(session), sorted(c.perSet)) << "set " << seq;
+    expected += c.perSet.size();
   }
-  EXPECT_EQ(w.value()->counters().syncs, c.afterOpen + 3 * c.perSet);
+  // The writer's own count agrees with what it did.
+  EXPECT_EQ(w.value()->counters().syncs, expected);
   ASSERT_TRUE(w.value()->close().isOk());
-  EXPECT_EQ(w.value()->counters().syncs, c.afterOpen + 3 * c.perSet + 1) << "close() syncs";
+  EXPECT_EQ(flushed(session), std::vector<std::string>{"syncfs session/"}) << "close() syncs";
+  EXPECT_EQ(w.value()->counters().syncs, expected + 1);
   EXPECT_EQ(w.value()->state(), StorageState::kClosed);
   std::vector<cv::Mat> images;
   FrameSet set = makeSet(pool, 2, 9, images);
@@ -518,14 +632,23 @@ TEST_P(StoragePolicies, FlushesWhatThePolicySays) {
   releaseSet(pool, set);
 }
 
+// The session's entry in the root, the session directory and the index
+// header, when any flushing is asked for.
+const std::vector<std::string> kOpenFlushes = {"fdatasync index.csv", "fsync session/",
+                                               "fsync root/"};
+
 INSTANTIATE_TEST_SUITE_P(
     Fsync, StoragePolicies,
-    ::testing::Values(PolicyCase{FsyncPolicy::kNone, 0, 0, 0},
+    ::testing::Values(PolicyCase{FsyncPolicy::kNone, 0, {}, {}},
                       // one commit per set when the interval is 0, none within an hour
-                      PolicyCase{FsyncPolicy::kIndex, 0, 3, 1},
-                      PolicyCase{FsyncPolicy::kIndex, 3'600'000, 3, 0},
+                      PolicyCase{FsyncPolicy::kIndex, 0, kOpenFlushes, {"syncfs session/"}},
+                      PolicyCase{FsyncPolicy::kIndex, 3'600'000, kOpenFlushes, {}},
                       // 2 files + 2 camera directories + the index
-                      PolicyCase{FsyncPolicy::kEveryFrame, 3'600'000, 3, 5}),
+                      PolicyCase{FsyncPolicy::kEveryFrame,
+                                 3'600'000,
+                                 kOpenFlushes,
+                                 {"fdatasync cam0/frame", "fdatasync cam1/frame", "fsync cam0/",
+                                  "fsync cam1/", "fdatasync index.csv"}}),
     [](const auto& p) {
       return std::string(toString(p.param.policy)) + "_" + std::to_string(p.param.intervalMs);
     });
