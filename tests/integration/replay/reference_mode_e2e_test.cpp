@@ -193,7 +193,9 @@ TEST(ReferenceModeBadInput, UnknownAlignModeIsRefused) {
            "--fast", "--align-mode", "sideways"});
   EXPECT_NE(r.code, 0);
   EXPECT_NE((r.out + r.err).find("align-mode"), std::string::npos) << r.out << r.err;
-  EXPECT_FALSE(fs::exists(out.path() / "session") && !fs::is_empty(out.path()));
+  // Nothing written: alignd names its session directories by their start
+  // time, so whatever it left would be an entry of the output directory.
+  EXPECT_TRUE(fs::is_empty(out.path())) << "bad input must not leave a session behind";
 }
 
 }  // namespace

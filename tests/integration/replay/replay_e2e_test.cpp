@@ -157,9 +157,10 @@ void expectRefused(const RunResult& r, const std::string& mentions, const fs::pa
 
 TEST(ReplayBadInput, MissingCalibrationIsNamed) {
   TempDir out("alignd-replay");
+  TempDir work("alignd-cal");
   auto args = replayArgs(out.path());
-  args[3] = (out.path() / "nope.yml").string();
-  expectRefused(run(args), "nope.yml", out.path() / "never");
+  args[3] = (work / "nope.yml").string();
+  expectRefused(run(args), "nope.yml", out.path());
 }
 
 TEST(ReplayBadInput, CorruptCalibrationIsNamedWithTheField) {

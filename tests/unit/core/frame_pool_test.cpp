@@ -40,10 +40,28 @@ TEST(FramePool, FramesDoNotOverlapAndKeepTheirMemory) {
     EXPECT_EQ(hi, i + 1);
   }
   const uchar* data = frames[0]->image.data;
+  // What a source writes into a frame's info: all of it is reset for the next.
+  frames[0]->info.camera = 1;
+  frames[0]->info.sequence = 42;
+  frames[0]->info.deviceTimestampNs = 7;
+  frames[0]->info.hostMonotonicNs = 8;
+  frames[0]->info.hostRealtimeNs = 9;
+  frames[0]->info.timestampNs = 10;
+  frames[0]->info.triggerId = 11;
+  frames[0]->info.status = FrameStatus::kIncomplete;
   pool.release(frames[0]);
   Frame* again = pool.tryAcquire();
+  ASSERT_EQ(again, frames[0]);
   EXPECT_EQ(again->image.data, data);
-  EXPECT_EQ(again->info.camera, 0);  // info reset
+  const FrameInfo fresh;
+  EXPECT_EQ(again->info.camera, fresh.camera);
+  EXPECT_EQ(again->info.sequence, fresh.sequence);
+  EXPECT_EQ(again->info.deviceTimestampNs, fresh.deviceTimestampNs);
+  EXPECT_EQ(again->info.hostMonotonicNs, fresh.hostMonotonicNs);
+  EXPECT_EQ(again->info.hostRealtimeNs, fresh.hostRealtimeNs);
+  EXPECT_EQ(again->info.timestampNs, fresh.timestampNs);
+  EXPECT_EQ(again->info.triggerId, fresh.triggerId);
+  EXPECT_EQ(again->info.status, fresh.status);
 }
 
 TEST(FramePool, ConcurrentAcquireReleaseNeverSharesAFrame) {
