@@ -23,6 +23,23 @@ TEST(SwapLatency, NoneObservedMeansHalfAnIntervalPlusTheConfiguredIntervals) {
   EXPECT_LT(t.swapLatencyS(), 0.0);
   // No measurement yet: no interval either, so no prediction at all.
   EXPECT_DOUBLE_EQ(t.horizonS(), 0.0);
+
+  // Two measurements 400 ms apart (every 2nd set: a set is 200 ms). With no
+  // latency observed the maps are taken to come one set after their
+  // measurement: 0.2 s + 0.5 x (0.4 s - 0.2 s).
+  cv::Mat texture(512, 640, CV_8UC1);
+  cv::RNG rng(17);
+  rng.fill(texture, cv::RNG::UNIFORM, 0, 256);
+  const cv::Rect overlap(0, 0, texture.cols, texture.rows);
+  for (std::int64_t ms : {1000, 1400}) {
+    const DisparityTracker::Update u = t.update(texture, texture, overlap, 10.0, ms * kMs);
+    ASSERT_TRUE(u.measurement.valid) << "at " << ms << " ms";
+  }
+  EXPECT_LT(t.swapLatencyS(), 0.0);
+  EXPECT_NEAR(t.horizonS(), 0.2 + 0.5 * (0.4 - 0.2), 1e-9);
+  // Once a latency is observed it replaces the one set.
+  t.observeSwapLatency(600 * kMs);
+  EXPECT_NEAR(t.horizonS(), 0.6 + 0.5 * (0.4 - 0.2), 1e-9);
 }
 
 TEST(SwapLatency, TheMedianOfTheLastLatenciesIsPredictedOverAndOneOutlierDoesNotMoveIt) {
