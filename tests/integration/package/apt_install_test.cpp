@@ -14,6 +14,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 
@@ -75,20 +76,27 @@ class AptInstall : public ::testing::Test {
     }
     ASSERT_FALSE(deb_.empty()) << r.out;
 
-    // A fresh Debian 12 with apt only, made once per build directory.
-    cache_ = fs::path(ALIGND_TEST_BUILD_DIR) / "package-root";
+    // A fresh Debian 12 with apt only, made once per build directory, or
+    // once per ALIGND_TEST_PACKAGE_ROOT (tools/test: outside the tree, so
+    // that a fresh clone does not make it again). Each test unpacks its own
+    // root from it.
+    const char* shared = std::getenv("ALIGND_TEST_PACKAGE_ROOT");
+    cache_ = shared != nullptr && *shared != '\0'
+                 ? fs::path(shared)
+                 : fs::path(ALIGND_TEST_BUILD_DIR) / "package-root";
     fs::create_directories(cache_ / "archives");
     const fs::path base = cache_ / "bookworm-apt.tar";
     if (!fs::exists(base)) {
+      const fs::path partial = cache_ / ("partial-" + std::to_string(::getpid()) + ".tar");
       const RunResult m = sh("mmdebstrap --quiet --mode=root --variant=apt --architectures=" +
-                             std::string(ALIGND_TEST_DEB_ARCH) + " bookworm " +
-                             quote(cache_ / "partial.tar") + " " ALIGND_TEST_DEBIAN_MIRROR " 2>&1");
+                             std::string(ALIGND_TEST_DEB_ARCH) + " bookworm " + quote(partial) +
+                             " " ALIGND_TEST_DEBIAN_MIRROR " 2>&1");
       if (m.code != 0) {
         skip_ = "cannot make a Debian 12 root (mmdebstrap: Debian's archive not reachable?): " +
                 m.out.substr(m.out.size() > 300 ? m.out.size() - 300 : 0);
         return;
       }
-      fs::rename(cache_ / "partial.tar", base);
+      fs::rename(partial, base);  // atomic: a run beside this one sees all of it or none
     }
   }
   static void TearDownTestSuite() {
