@@ -129,36 +129,6 @@ std::string utcStamp() {
   return buf;
 }
 
-// Appends `v` to [*p, end); false when it does not fit.
-template <typename T>
-bool appendNumber(char*& p, char* end, T v) {
-  const auto r = std::to_chars(p, end, v);
-  if (r.ec != std::errc()) return false;
-  p = r.ptr;
-  return true;
-}
-
-bool appendFixed(char*& p, char* end, double v, int precision) {
-  const auto r = std::to_chars(p, end, v, std::chars_format::fixed, precision);
-  if (r.ec != std::errc()) return false;
-  p = r.ptr;
-  return true;
-}
-
-bool appendText(char*& p, char* end, const char* s) {
-  const std::size_t n = std::strlen(s);
-  if (static_cast<std::size_t>(end - p) < n) return false;
-  std::memcpy(p, s, n);
-  p += n;
-  return true;
-}
-
-bool appendChar(char*& p, char* end, char c) {
-  if (p == end) return false;
-  *p++ = c;
-  return true;
-}
-
 }  // namespace
 
 namespace {
@@ -460,16 +430,8 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
     }
   }
 
-  std::string header = "seq";
-  for (int i = 0; i < options.cameras; ++i) header += ",t_cam" + std::to_string(i) + "_ns";
-  header += ",disparity_px,disparity_source,align_ms,ssim";
-  if (options.ssimScale > 0) header += ",ssim_scale,quality_flag";
-  for (int i = 0; i < options.cameras; ++i) header += ",file_cam" + std::to_string(i);
-  if (options.rawEnabled) {
-    header += ",disparity_exact";
-    for (int i = 0; i < options.cameras; ++i) header += ",raw_cam" + std::to_string(i);
-  }
-  header += '\n';
+  const IndexLayout layout{options.cameras, options.ssimScale, options.rawEnabled};
+  const std::string header = indexHeader(layout);
   im.indexFd =
       ::openat(im.dirFd, "index.csv", O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC, 0644);
   if (im.indexFd < 0) {
@@ -498,10 +460,7 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
     }
   }
 
-  // Room for the longest row: seq and timestamps (20 digits each), numbers, names.
-  // With raw frames: the exact disparity (at most 24 characters) and a name per camera.
-  im.row.resize(static_cast<std::size_t>(128 + options.cameras * (24 + 48) + 64 + 16 +
-                                         (options.rawEnabled ? 32 + options.cameras * 48 : 0)));
+  im.row.resize(indexRowBound(layout));  // room for the longest row
   const std::int64_t now = monotonicNs();
   im.lastCommitNs = now;
   w->refreshFreeSpace(now, true);
@@ -769,46 +728,11 @@ Status SessionWriter::syncDirectories(const FrameSet& set) {
 // The index row, formatted from the set's record into the preallocated
 // buffer; its length, 0 when it does not fit.
 std::size_t SessionWriter::formatRow(const SetItem& item, const SetFileNames& names) {
-  const FrameSet& set = item.aligned;
-  const SetRecord& record = item.record;
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
-  char* p = im.row.data();
-  char* const end = p + im.row.size();
-  bool fits = appendNumber(p, end, set.seq);
-  for (int i = 0; i < opt.cameras; ++i) {
-    fits = fits && appendChar(p, end, ',') &&
-           appendNumber(p, end, set.frames[static_cast<std::size_t>(i)]->info.timestampNs);
-  }
-  fits = fits && appendChar(p, end, ',') && appendFixed(p, end, record.disparityPx, 6) &&
-         appendChar(p, end, ',') && appendText(p, end, toString(record.disparitySource)) &&
-         appendChar(p, end, ',') &&
-         appendFixed(p, end, static_cast<double>(record.alignNs) / 1e6, 3) &&
-         appendChar(p, end, ',');
-  const bool scored = std::isfinite(record.ssim);
-  if (fits && scored) fits = appendFixed(p, end, record.ssim, 4);
-  if (opt.ssimScale > 0) {
-    fits = fits && appendChar(p, end, ',');
-    if (fits && scored) fits = appendNumber(p, end, static_cast<std::uint64_t>(opt.ssimScale));
-    fits = fits && appendChar(p, end, ',');
-    if (fits && scored && record.lowQuality) fits = appendText(p, end, "low");
-  }
-  for (int i = 0; i < opt.cameras; ++i) {
-    char rel[256];
-    std::snprintf(rel, sizeof rel, "cam%d/%s", i, names.aligned[i]);
-    fits = fits && appendChar(p, end, ',') && appendText(p, end, rel);
-  }
-  if (opt.rawEnabled) {
-    // Shortest text that reads back (from_chars/strtod) to the identical double.
-    fits = fits && appendChar(p, end, ',') && appendNumber(p, end, record.disparityPx);
-    for (int i = 0; i < opt.cameras; ++i) {
-      char rel[256];
-      std::snprintf(rel, sizeof rel, "raw/cam%d/%s", i, names.raw[i]);
-      fits = fits && appendChar(p, end, ',') && appendText(p, end, rel);
-    }
-  }
-  fits = fits && appendChar(p, end, '\n');
-  return fits ? static_cast<std::size_t>(p - im.row.data()) : 0;
+  const IndexLayout layout{opt.cameras, opt.ssimScale, opt.rawEnabled};
+  return formatIndexRow(layout, item.aligned, item.record, names.aligned, names.raw, im.row.data(),
+                        im.row.size());
 }
 
 // Appends the row in one write; a partial append is cut back.
@@ -912,167 +836,6 @@ void SessionWriter::writePreview(const FrameSet& set) {
       }
     }
   }
-}
-
-Result<std::vector<IndexRow>> readIndex(const fs::path& indexCsv) {
-  std::ifstream in(indexCsv, std::ios::binary);
-  if (!in) {
-    const int err = errno;
-    return Status::error("index '" + indexCsv.string() + "': cannot open: " + errnoText(err));
-  }
-  std::stringstream ss;
-  ss << in.rdbuf();
-  const std::string text = ss.str();
-
-  std::vector<std::string_view> lines;
-  bool lastComplete = true;
-  for (std::size_t from = 0; from < text.size();) {
-    const std::size_t nl = text.find('\n', from);
-    if (nl == std::string::npos) {
-      lines.emplace_back(text.data() + from, text.size() - from);
-      lastComplete = false;
-      break;
-    }
-    lines.emplace_back(text.data() + from, nl - from);
-    from = nl + 1;
-  }
-  auto split = [](std::string_view line) {
-    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-    std::vector<std::string_view> f;
-    std::size_t from = 0;
-    for (;;) {
-      const std::size_t c = line.find(',', from);
-      f.push_back(line.substr(from, c == line.npos ? line.npos : c - from));
-      if (c == line.npos) break;
-      from = c + 1;
-    }
-    return f;
-  };
-  const std::string where = "index '" + indexCsv.string() + "'";
-  if (lines.empty() || (lines.size() == 1 && !lastComplete)) {
-    return Status::error(where + ": no header line");
-  }
-
-  const auto header = split(lines[0]);
-  int seqCol = -1, dispCol = -1, srcCol = -1, alignCol = -1, ssimCol = -1, scaleCol = -1,
-      flagCol = -1, exactCol = -1;
-  std::vector<int> tCols, fileCols;
-  for (int cam = 0;; ++cam) {
-    const std::string t = "t_cam" + std::to_string(cam) + "_ns";
-    const std::string f = "file_cam" + std::to_string(cam);
-    int tc = -1, fc = -1;
-    for (std::size_t k = 0; k < header.size(); ++k) {
-      if (header[k] == t) tc = static_cast<int>(k);
-      if (header[k] == f) fc = static_cast<int>(k);
-    }
-    if (tc < 0 && fc < 0) break;
-    if (tc < 0 || fc < 0) {
-      return Status::error(where + " line 1: camera " + std::to_string(cam) + " has " +
-                           (tc < 0 ? "no column '" + t + "'" : "no column '" + f + "'"));
-    }
-    tCols.push_back(tc);
-    fileCols.push_back(fc);
-  }
-  for (std::size_t k = 0; k < header.size(); ++k) {
-    if (header[k] == "seq") seqCol = static_cast<int>(k);
-    if (header[k] == "disparity_px") dispCol = static_cast<int>(k);
-    if (header[k] == "disparity_source") srcCol = static_cast<int>(k);
-    if (header[k] == "align_ms") alignCol = static_cast<int>(k);
-    if (header[k] == "ssim") ssimCol = static_cast<int>(k);
-    if (header[k] == "ssim_scale") scaleCol = static_cast<int>(k);
-    if (header[k] == "quality_flag") flagCol = static_cast<int>(k);
-    if (header[k] == "disparity_exact") exactCol = static_cast<int>(k);
-  }
-  // Raw frames (storage.raw): one column per camera, or none.
-  std::vector<int> rawCols;
-  for (std::size_t cam = 0; cam < tCols.size(); ++cam) {
-    const std::string r = "raw_cam" + std::to_string(cam);
-    for (std::size_t k = 0; k < header.size(); ++k) {
-      if (header[k] == r) rawCols.push_back(static_cast<int>(k));
-    }
-    if (rawCols.size() != cam + 1) break;
-  }
-  if (!rawCols.empty() && rawCols.size() != tCols.size()) {
-    return Status::error(where + " line 1: no column 'raw_cam" + std::to_string(rawCols.size()) +
-                         "' (the raw frame columns are one per camera or none)");
-  }
-  for (auto [col, name] :
-       {std::pair{seqCol, "seq"}, std::pair{dispCol, "disparity_px"},
-        std::pair{srcCol, "disparity_source"}, std::pair{alignCol, "align_ms"}}) {
-    if (col < 0) return Status::error(where + " line 1: no column '" + name + "'");
-  }
-  if (tCols.empty()) return Status::error(where + " line 1: no column 't_cam0_ns'");
-
-  std::vector<IndexRow> rows;
-  for (std::size_t li = 1; li < lines.size(); ++li) {
-    const bool isLast = li + 1 == lines.size();
-    if (isLast && !lastComplete) break;  // torn by a crash mid-append
-    if (lines[li].empty() || lines[li] == "\r") continue;
-    const auto f = split(lines[li]);
-    const std::string at = where + " line " + std::to_string(li + 1);
-    if (f.size() < header.size()) {
-      if (isLast) break;
-      return Status::error(at + ": " + std::to_string(f.size()) + " fields, the header has " +
-                           std::to_string(header.size()));
-    }
-    if (f.size() > header.size()) {
-      return Status::error(at + ": " + std::to_string(f.size()) + " fields, the header has " +
-                           std::to_string(header.size()));
-    }
-    auto bad = [&](int col) {
-      return Status::error(at + ": field '" + std::string(header[static_cast<std::size_t>(col)]) +
-                           "' value '" + std::string(f[static_cast<std::size_t>(col)]) +
-                           "' is not a number");
-    };
-    auto parse = [&](int col, auto& out) {
-      const std::string_view s = f[static_cast<std::size_t>(col)];
-      const auto r = std::from_chars(s.data(), s.data() + s.size(), out);
-      return !s.empty() && r.ec == std::errc() && r.ptr == s.data() + s.size();
-    };
-    IndexRow row;
-    if (!parse(seqCol, row.seq)) return bad(seqCol);
-    for (int c : tCols) {
-      std::int64_t t = 0;
-      if (!parse(c, t)) return bad(c);
-      row.timestampsNs.push_back(t);
-    }
-    if (!parse(dispCol, row.disparityPx)) return bad(dispCol);
-    if (!parse(alignCol, row.alignMs)) return bad(alignCol);
-    if (ssimCol >= 0 && !f[static_cast<std::size_t>(ssimCol)].empty()) {
-      double v = 0.0;
-      if (!parse(ssimCol, v)) return bad(ssimCol);
-      row.ssim = v;
-    }
-    if (scaleCol >= 0 && !f[static_cast<std::size_t>(scaleCol)].empty()) {
-      int v = 0;
-      if (!parse(scaleCol, v)) return bad(scaleCol);
-      row.ssimScale = v;
-    }
-    if (flagCol >= 0) {
-      const std::string_view flag = f[static_cast<std::size_t>(flagCol)];
-      if (!flag.empty() && flag != "low") {
-        return Status::error(at + ": field 'quality_flag' value '" + std::string(flag) +
-                             "' is not '' or 'low'");
-      }
-      row.lowQuality = flag == "low";
-    }
-    row.disparitySource = std::string(f[static_cast<std::size_t>(srcCol)]);
-    for (int c : fileCols) row.files.emplace_back(f[static_cast<std::size_t>(c)]);
-    if (exactCol >= 0) {
-      double v = 0.0;
-      if (!parse(exactCol, v)) return bad(exactCol);
-      row.disparityExact = v;
-    }
-    for (int c : rawCols) {
-      if (f[static_cast<std::size_t>(c)].empty()) {
-        return Status::error(at + ": field '" + std::string(header[static_cast<std::size_t>(c)]) +
-                             "' is empty");
-      }
-      row.rawFiles.emplace_back(f[static_cast<std::size_t>(c)]);
-    }
-    rows.push_back(std::move(row));
-  }
-  return rows;
 }
 
 cv::Mat makeOverlay(const cv::Mat& reference, const cv::Mat& other) {

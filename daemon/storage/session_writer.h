@@ -12,6 +12,7 @@
 #include "daemon/core/frame_set.h"
 #include "daemon/core/set_item.h"
 #include "daemon/core/status.h"
+#include "daemon/storage/index_columns.h"
 #include "daemon/storage/tiff_encoder.h"
 
 namespace alignd {
@@ -159,8 +160,8 @@ class SessionWriter {
   struct Impl;
   // The file names of one set, per camera ("<seq>.<ext>").
   struct SetFileNames {
-    char aligned[kMaxCameras][24];
-    char raw[kMaxCameras][24];
+    FrameFileNames aligned;
+    FrameFileNames raw;
   };
   // The steps of write(), in order.
   Status checkSet(const SetItem& item, std::uint64_t* pixelBytes);
@@ -179,26 +180,6 @@ class SessionWriter {
   StorageCounters counters_;
   std::string lastError_;
 };
-
-// Reads index.csv back (for tools and tests). A torn last line (no newline, or
-// fewer columns than the header) is ignored; a malformed line elsewhere is an
-// error naming the line and the field. The ssim, ssim_scale, quality_flag,
-// disparity_exact and raw_cam<i> columns are optional (raw_cam<i>: one per
-// camera or none).
-struct IndexRow {
-  std::uint64_t seq = 0;
-  std::vector<std::int64_t> timestampsNs;
-  double disparityPx = 0.0;
-  std::string disparitySource;
-  double alignMs = 0.0;
-  std::optional<double> ssim;
-  std::optional<int> ssimScale;  // column ssim_scale
-  bool lowQuality = false;       // column quality_flag == "low"
-  std::vector<std::string> files;
-  std::optional<double> disparityExact;  // column disparity_exact (bit-exact)
-  std::vector<std::string> rawFiles;     // columns raw_cam<i>; empty without them
-};
-Result<std::vector<IndexRow>> readIndex(const std::filesystem::path& indexCsv);
 
 // The false-colour overlay: reference in green, other in magenta (8-bit BGR).
 cv::Mat makeOverlay(const cv::Mat& reference, const cv::Mat& other);

@@ -47,7 +47,8 @@ target_link_libraries(fuzz_core PUBLIC yaml-cpp opencv_core Threads::Threads)
 # fsync names (parseImageFormat, parseTiffCodec, parseFsyncPolicy), with the
 # PNG and TIFF encoders it links: instrumented too, at -O0 (the writer itself is not
 # fuzzed, and at -O1 it is the longest file to build).
-add_library(fuzz_storage STATIC ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
+add_library(fuzz_storage STATIC ${ALIGND_ROOT}/daemon/storage/index_columns.cpp
+                                ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
                                 ${ALIGND_ROOT}/daemon/storage/png_encoder.cpp
                                 ${ALIGND_ROOT}/daemon/storage/tiff_encoder.cpp)
 target_include_directories(fuzz_storage PUBLIC ${ALIGND_ROOT})
