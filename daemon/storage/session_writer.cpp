@@ -190,6 +190,8 @@ struct SessionWriter::Impl {
   PngEncoder previewPng;  // previews
   std::vector<char> row;
 
+  Status openDirectories(const std::filesystem::path& dir);
+
   Impl() {
     camFd.fill(-1);
     rawCamFd.fill(-1);
@@ -332,7 +334,10 @@ struct SessionWriter::Impl {
   }
 };
 
-Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions& options) {
+namespace {
+
+// The options a session can be opened with; the error names the field.
+Status validateOptions(const StorageOptions& options) {
   if (options.cameras < 1 || options.cameras > kMaxCameras) {
     return Status::error("storage: cameras must be 1.." + std::to_string(kMaxCameras) + ", not " +
                          std::to_string(options.cameras));
@@ -367,7 +372,11 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
                          std::to_string(options.fsyncIntervalMs));
   }
   if (options.root.empty()) return Status::error("storage: no root directory given");
+  return Status::ok();
+}
 
+// A new directory per session: mkdir() fails with EEXIST rather than reuse one.
+Result<fs::path> makeSessionDirectory(const StorageOptions& options) {
   std::error_code ec;
   fs::create_directories(options.root, ec);
   if (ec) {
@@ -375,7 +384,6 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
                          "': cannot create: " + errnoText(ec.value()));
   }
 
-  // A new directory per session: mkdir() fails with EEXIST rather than reuse one.
   const std::string stamp = utcStamp();
   fs::path dir;
   for (int n = 1;; ++n) {
@@ -387,48 +395,64 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
                            "': " + errnoText(err));
     }
   }
+  return dir;
+}
 
-  std::unique_ptr<SessionWriter> w(new SessionWriter());
-  w->impl_ = std::make_unique<Impl>();
-  w->dir_ = dir;
-  Impl& im = *w->impl_;
-  im.options = options;
-  im.ext = extensionOf(options.format);
-  im.rawExt = extensionOf(options.rawFormat);
+}  // namespace
 
+// The session directory, a directory per camera (and per raw camera), the
+// previews' directory, each kept open.
+Status SessionWriter::Impl::openDirectories(const fs::path& dir) {
+  const StorageOptions& o = options;
   auto fail = [&](const fs::path& p, int err) {
     return Status::error("storage: cannot create '" + p.string() + "': " + errnoText(err));
   };
-  im.dirFd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (im.dirFd < 0) {
+  dirFd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dirFd < 0) {
     const int err = errno;
     return fail(dir, err);
   }
   auto makeSubdir = [&](const std::string& name, int& fd) -> int {
-    if (::mkdirat(im.dirFd, name.c_str(), 0755) != 0) return errno;
-    fd = ::openat(im.dirFd, name.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (::mkdirat(dirFd, name.c_str(), 0755) != 0) return errno;
+    fd = ::openat(dirFd, name.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
     return fd < 0 ? errno : 0;
   };
-  for (int i = 0; i < options.cameras; ++i) {
+  for (int i = 0; i < o.cameras; ++i) {
     const std::string name = "cam" + std::to_string(i);
-    if (int err = makeSubdir(name, im.camFd[static_cast<std::size_t>(i)]); err != 0) {
+    if (int err = makeSubdir(name, camFd[static_cast<std::size_t>(i)]); err != 0) {
       return fail(dir / name, err);
     }
   }
-  if (options.rawEnabled) {
-    if (int err = makeSubdir("raw", im.rawDirFd); err != 0) return fail(dir / "raw", err);
-    for (int i = 0; i < options.cameras; ++i) {
+  if (o.rawEnabled) {
+    if (int err = makeSubdir("raw", rawDirFd); err != 0) return fail(dir / "raw", err);
+    for (int i = 0; i < o.cameras; ++i) {
       const std::string name = "raw/cam" + std::to_string(i);
-      if (int err = makeSubdir(name, im.rawCamFd[static_cast<std::size_t>(i)]); err != 0) {
+      if (int err = makeSubdir(name, rawCamFd[static_cast<std::size_t>(i)]); err != 0) {
         return fail(dir / name, err);
       }
     }
   }
-  if (options.previewEvery > 0) {
-    if (int err = makeSubdir("previews", im.previewFd); err != 0) {
+  if (o.previewEvery > 0) {
+    if (int err = makeSubdir("previews", previewFd); err != 0) {
       return fail(dir / "previews", err);
     }
   }
+  return Status::ok();
+}
+
+Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions& options) {
+  if (Status s = validateOptions(options); !s) return s;
+  auto dir = makeSessionDirectory(options);
+  if (!dir) return dir.status();
+
+  std::unique_ptr<SessionWriter> w(new SessionWriter());
+  w->impl_ = std::make_unique<Impl>();
+  w->dir_ = dir.value();
+  Impl& im = *w->impl_;
+  im.options = options;
+  im.ext = extensionOf(options.format);
+  im.rawExt = extensionOf(options.rawFormat);
+  if (Status s = im.openDirectories(w->dir_); !s) return s;
 
   const IndexLayout layout{options.cameras, options.ssimScale, options.rawEnabled};
   const std::string header = indexHeader(layout);
@@ -436,10 +460,11 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
       ::openat(im.dirFd, "index.csv", O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC, 0644);
   if (im.indexFd < 0) {
     const int err = errno;
-    return fail(dir / "index.csv", err);
+    return Status::error("storage: cannot create '" + (w->dir_ / "index.csv").string() +
+                         "': " + errnoText(err));
   }
   if (int err = writeAll(im.indexFd, header.data(), header.size()); err != 0) {
-    return Status::error("storage: cannot write '" + (dir / "index.csv").string() +
+    return Status::error("storage: cannot write '" + (w->dir_ / "index.csv").string() +
                          "': " + errnoText(err));
   }
   im.indexSize = static_cast<off_t>(header.size());
@@ -455,7 +480,7 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
     if (rootFd >= 0) ::close(rootFd);
     w->counters_.syncs += 3;
     if (err != 0) {
-      return Status::error("storage: cannot sync the new session '" + dir.string() +
+      return Status::error("storage: cannot sync the new session '" + w->dir_.string() +
                            "': " + errnoText(err));
     }
   }
