@@ -159,12 +159,23 @@ struct PlacedFile {
 // Everything the writer keeps open and preallocated between sets.
 struct SessionWriter::Impl {
   StorageOptions options;
-  const char* ext = "pgm";
-  const char* rawExt = "pgm";
+  // The kinds of frame file a set has (its aligned frames; its raw frames with
+  // storage.raw; masks next), each in <dir>/cam<i>/ under the session. Created
+  // and synced in this order, placed in the reverse one: a set whose aligned
+  // files are all in place has its other files too.
+  struct FileKind {
+    const char* dir = "";   // "" (the session's own) or a directory of its own
+    const char* what = "";  // how an error names its frames
+    bool enabled = false;
+    ImageFormat format = ImageFormat::kPgm;
+    const char* ext = "pgm";
+    int dirFd = -1;  // its own directory, -1 for the session's
+    std::array<int, kMaxCameras> camFd{};
+  };
+  static constexpr std::size_t kAligned = 0;
+  static constexpr std::size_t kRaw = 1;
+  std::array<FileKind, 2> kinds;
   int dirFd = -1;
-  std::array<int, kMaxCameras> camFd{};
-  int rawDirFd = -1;                        // raw/ (rawEnabled)
-  std::array<int, kMaxCameras> rawCamFd{};  // raw/cam<i>/
   int previewFd = -1;
   int indexFd = -1;
   off_t indexSize = 0;     // bytes of complete rows: a failed append is cut back to it
@@ -193,17 +204,17 @@ struct SessionWriter::Impl {
   Status openDirectories(const std::filesystem::path& dir);
 
   Impl() {
-    camFd.fill(-1);
-    rawCamFd.fill(-1);
+    kinds[kRaw].dir = "raw";
+    kinds[kRaw].what = "raw frame of ";
+    for (FileKind& k : kinds) k.camFd.fill(-1);
   }
   ~Impl() {
-    for (int fd : camFd) {
-      if (fd >= 0) ::close(fd);
+    for (const FileKind& k : kinds) {
+      for (int fd : k.camFd) {
+        if (fd >= 0) ::close(fd);
+      }
+      if (k.dirFd >= 0) ::close(k.dirFd);
     }
-    for (int fd : rawCamFd) {
-      if (fd >= 0) ::close(fd);
-    }
-    if (rawDirFd >= 0) ::close(rawDirFd);
     if (previewFd >= 0) ::close(previewFd);
     if (indexFd >= 0) ::close(indexFd);
     if (dirFd >= 0) ::close(dirFd);
@@ -417,17 +428,15 @@ Status SessionWriter::Impl::openDirectories(const fs::path& dir) {
     fd = ::openat(dirFd, name.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
     return fd < 0 ? errno : 0;
   };
-  for (int i = 0; i < o.cameras; ++i) {
-    const std::string name = "cam" + std::to_string(i);
-    if (int err = makeSubdir(name, camFd[static_cast<std::size_t>(i)]); err != 0) {
-      return fail(dir / name, err);
+  for (FileKind& k : kinds) {
+    if (!k.enabled) continue;
+    const std::string prefix = *k.dir != '\0' ? std::string(k.dir) + "/" : "";
+    if (*k.dir != '\0') {
+      if (int err = makeSubdir(k.dir, k.dirFd); err != 0) return fail(dir / k.dir, err);
     }
-  }
-  if (o.rawEnabled) {
-    if (int err = makeSubdir("raw", rawDirFd); err != 0) return fail(dir / "raw", err);
     for (int i = 0; i < o.cameras; ++i) {
-      const std::string name = "raw/cam" + std::to_string(i);
-      if (int err = makeSubdir(name, rawCamFd[static_cast<std::size_t>(i)]); err != 0) {
+      const std::string name = prefix + "cam" + std::to_string(i);
+      if (int err = makeSubdir(name, k.camFd[static_cast<std::size_t>(i)]); err != 0) {
         return fail(dir / name, err);
       }
     }
@@ -450,8 +459,11 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   w->dir_ = dir.value();
   Impl& im = *w->impl_;
   im.options = options;
-  im.ext = extensionOf(options.format);
-  im.rawExt = extensionOf(options.rawFormat);
+  im.kinds[Impl::kAligned].enabled = true;
+  im.kinds[Impl::kAligned].format = options.format;
+  im.kinds[Impl::kRaw].enabled = options.rawEnabled;
+  im.kinds[Impl::kRaw].format = options.rawFormat;
+  for (Impl::FileKind& k : im.kinds) k.ext = extensionOf(k.format);
   if (Status s = im.openDirectories(w->dir_); !s) return s;
 
   const IndexLayout layout{options.cameras, options.ssimScale, options.rawEnabled};
@@ -474,7 +486,9 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   if (options.fsync != FsyncPolicy::kNone) {
     int err = 0;
     if (::fdatasync(im.indexFd) != 0 || ::fsync(im.dirFd) != 0) err = errno;
-    if (err == 0 && im.rawDirFd >= 0 && ::fsync(im.rawDirFd) != 0) err = errno;
+    for (const Impl::FileKind& k : im.kinds) {
+      if (err == 0 && k.dirFd >= 0 && ::fsync(k.dirFd) != 0) err = errno;
+    }
     const int rootFd = ::open(options.root.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
     if (err == 0 && (rootFd < 0 || ::fsync(rootFd) != 0)) err = errno;
     if (rootFd >= 0) ::close(rootFd);
@@ -607,8 +621,10 @@ Status SessionWriter::write(const SetItem& item) {
   im.setBytes = 0;
   SetFileNames names;
   for (int i = 0; i < opt.cameras; ++i) {
-    std::snprintf(names.aligned[i], sizeof names.aligned[i], "%06llu.%s", seq, im.ext);
-    std::snprintf(names.raw[i], sizeof names.raw[i], "%06llu.%s", seq, im.rawExt);
+    for (std::size_t k = 0; k < im.kinds.size(); ++k) {
+      std::snprintf(names.byKind[k][i], sizeof names.byKind[k][i], "%06llu.%s", seq,
+                    im.kinds[k].ext);
+    }
   }
   if (Status s = placeFiles(item, names); !s) return s;
   if (Status s = syncDirectories(set); !s) return s;
@@ -616,7 +632,9 @@ Status SessionWriter::write(const SetItem& item) {
   im.placedCount = 0;  // the set is stored: nothing to roll back from here on
 
   ++counters_.setsWritten;
-  counters_.filesWritten += static_cast<std::uint64_t>(opt.cameras * (opt.rawEnabled ? 2 : 1));
+  for (const Impl::FileKind& k : im.kinds) {
+    if (k.enabled) counters_.filesWritten += static_cast<std::uint64_t>(opt.cameras);
+  }
   if (state_ == StorageState::kError) state_ = StorageState::kWriting;
   commitRow(set, now);
   writePreview(set);
@@ -639,14 +657,15 @@ Status SessionWriter::checkSet(const SetItem& item, std::uint64_t* pixelBytes) {
   if (opt.rawEnabled && (raw == nullptr || raw->cameras != opt.cameras)) {
     return fail(set, EINVAL, "storage.raw is enabled but the set comes without its raw frames");
   }
-  for (int pass = 0; pass < (opt.rawEnabled ? 2 : 1); ++pass) {
-    const FrameSet& s = pass == 0 ? set : *raw;
+  for (std::size_t k = 0; k < im.kinds.size(); ++k) {
+    if (!im.kinds[k].enabled) continue;
+    const FrameSet& frames = k == Impl::kAligned ? set : *raw;
     for (int i = 0; i < opt.cameras; ++i) {
-      const Frame* f = s.frames[static_cast<std::size_t>(i)];
+      const Frame* f = frames.frames[static_cast<std::size_t>(i)];
       if (f == nullptr || f->image.empty() ||
           (f->image.type() != CV_8UC1 && f->image.type() != CV_16UC1)) {
         return fail(set, EINVAL,
-                    std::string(pass == 0 ? "" : "raw frame of ") + "camera " + std::to_string(i) +
+                    std::string(im.kinds[k].what) + "camera " + std::to_string(i) +
                         ": no image, or not 8-bit or 16-bit mono");
       }
       *pixelBytes += onDisk(f->image.total() * f->image.elemSize());
@@ -692,30 +711,26 @@ Status SessionWriter::placeFiles(const SetItem& item, const SetFileNames& names)
   const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
-  // The raw frames first, then the aligned ones: a set whose aligned files are
-  // all in place has its raw frames too.
-  for (int pass = opt.rawEnabled ? 1 : 0; pass >= 0; --pass) {
-    const bool isRaw = pass == 1;
-    const FrameSet& s = isRaw ? *raw : set;
+  // The other kinds first, the aligned frames last (Impl::kinds).
+  for (std::size_t k = im.kinds.size(); k-- > 0;) {
+    const Impl::FileKind& kind = im.kinds[k];
+    if (!kind.enabled) continue;
+    const FrameSet& frames = k == Impl::kAligned ? set : *raw;
     for (int i = 0; i < opt.cameras; ++i) {
-      const char* name = isRaw ? names.raw[i] : names.aligned[i];
+      const char* name = names.byKind[k][i];
       auto where = [&] {
         return "'" +
-               (dir_ / (isRaw ? "raw" : "") / ("cam" + std::to_string(i)) / name)
-                   .lexically_normal()
-                   .string() +
+               (dir_ / kind.dir / ("cam" + std::to_string(i)) / name).lexically_normal().string() +
                "'";
       };
       bool encodeFailed = false;
-      const int fd = (isRaw ? im.rawCamFd : im.camFd)[static_cast<std::size_t>(i)];
-      if (int err = im.writeImage(s.frames[static_cast<std::size_t>(i)]->image,
-                                  isRaw ? opt.rawFormat : opt.format, fd, name, &encodeFailed,
-                                  counters_.syncs);
+      const int fd = kind.camFd[static_cast<std::size_t>(i)];
+      if (int err = im.writeImage(frames.frames[static_cast<std::size_t>(i)]->image, kind.format,
+                                  fd, name, &encodeFailed, counters_.syncs);
           err != 0) {
         if (encodeFailed) {
-          const ImageFormat f = isRaw ? opt.rawFormat : opt.format;
           return fail(set, err,
-                      f == ImageFormat::kPng
+                      kind.format == ImageFormat::kPng
                           ? "cannot encode PNG " + where() + " (" + im.png.error() + ")"
                           : "cannot encode TIFF " + where() + " (" + im.tiff.error() + ")");
         }
@@ -730,20 +745,16 @@ Status SessionWriter::syncDirectories(const FrameSet& set) {
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
   // kEveryFrame: the renames are durable before the row that names them.
-  if (opt.fsync == FsyncPolicy::kEveryFrame) {
-    for (int i = 0; i < opt.cameras; ++i) {
+  if (opt.fsync != FsyncPolicy::kEveryFrame) return Status::ok();
+  for (int i = 0; i < opt.cameras; ++i) {
+    for (const Impl::FileKind& kind : im.kinds) {
+      if (!kind.enabled) continue;
       ++counters_.syncs;
-      if (::fsync(im.camFd[static_cast<std::size_t>(i)]) != 0) {
+      if (::fsync(kind.camFd[static_cast<std::size_t>(i)]) != 0) {
         const int err = errno;
-        return fail(set, err,
-                    "cannot sync '" + (dir_ / ("cam" + std::to_string(i))).string() + "'");
-      }
-      if (!opt.rawEnabled) continue;
-      ++counters_.syncs;
-      if (::fsync(im.rawCamFd[static_cast<std::size_t>(i)]) != 0) {
-        const int err = errno;
-        return fail(set, err,
-                    "cannot sync '" + (dir_ / "raw" / ("cam" + std::to_string(i))).string() + "'");
+        return fail(
+            set, err,
+            "cannot sync '" + (dir_ / kind.dir / ("cam" + std::to_string(i))).string() + "'");
       }
     }
   }
@@ -756,8 +767,8 @@ std::size_t SessionWriter::formatRow(const SetItem& item, const SetFileNames& na
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
   const IndexLayout layout{opt.cameras, opt.ssimScale, opt.rawEnabled};
-  return formatIndexRow(layout, item.aligned, item.record, names.aligned, names.raw, im.row.data(),
-                        im.row.size());
+  return formatIndexRow(layout, item.aligned, item.record, names.byKind[Impl::kAligned],
+                        names.byKind[Impl::kRaw], im.row.data(), im.row.size());
 }
 
 // Appends the row in one write; a partial append is cut back.

@@ -160,8 +160,7 @@ class SessionWriter {
   struct Impl;
   // The file names of one set, per camera ("<seq>.<ext>").
   struct SetFileNames {
-    FrameFileNames aligned;
-    FrameFileNames raw;
+    FrameFileNames byKind[2];  // per file kind (Impl::kinds)
   };
   // The steps of write(), in order.
   Status checkSet(const SetItem& item, std::uint64_t* pixelBytes);
