@@ -3,4 +3,4 @@
 alignd_add_gtest(test_planner
   SOURCES disparity_planner_test.cpp shared_ref_test.cpp
   LIBS alignd::planner opencv_imgproc opencv_calib3d
-  LABELS "unit")
+  LABELS "unit;threads")
