@@ -14,6 +14,7 @@ install(FILES ${CMAKE_CURRENT_LIST_DIR}/debian/copyright DESTINATION ${CMAKE_INS
 install(FILES ${PROJECT_SOURCE_DIR}/config/calibration-example.yml
               ${PROJECT_SOURCE_DIR}/config/aravis-cameras.yaml
               ${PROJECT_SOURCE_DIR}/config/fake-gige.yaml
+              ${PROJECT_SOURCE_DIR}/config/fake-gige-calibration.yml
               ${PROJECT_SOURCE_DIR}/config/v4l2-gpio.yaml
         DESTINATION ${CMAKE_INSTALL_DOCDIR}/examples)
 
