@@ -43,6 +43,16 @@ void printVersion() {
   std::printf("sources: %s\n", list.c_str());
 }
 
+// An error that stops the start: as it is on the terminal; under systemd into
+// the journal at priority err (a line on stderr would land there at info).
+void reportStartError(alignd::LogTarget target, const std::string& message) {
+  if (target == alignd::LogTarget::kJournal) {
+    spdlog::error("{}", message);
+  } else {
+    std::fprintf(stderr, "%s\n", message.c_str());
+  }
+}
+
 bool setLogLevel(const std::string& level) {
   const auto l = spdlog::level::from_str(level);
   if (l == spdlog::level::off && level != "off") return false;
@@ -62,7 +72,7 @@ int main(int argc, char** argv) {
   using namespace alignd;
   // Log lines go to journald under systemd, else to stderr; stdout carries
   // the run summary only.
-  setupLogging(LogTarget::kAuto);
+  const LogTarget logTarget = setupLogging(LogTarget::kAuto);
   CLI::App app{"alignd: aligns the frames of a multi-aperture camera payload and stores them"};
   app.set_version_flag("--version", [] {
     printVersion();
@@ -297,13 +307,13 @@ int main(int argc, char** argv) {
   }
 
   if (configFile.empty()) {
-    std::fprintf(stderr,
-                 "alignd: --config FILE or the 'replay' subcommand is needed (see --help)\n");
+    reportStartError(logTarget,
+                     "alignd: --config FILE or the 'replay' subcommand is needed (see --help)");
     return kExitUsage;
   }
   auto config = loadDaemonConfig(configFile);
   if (!config) {
-    std::fprintf(stderr, "alignd: %s\n", config.message().c_str());
+    reportStartError(logTarget, "alignd: " + config.message());
     return kExitUsage;
   }
   DaemonConfig& c = config.value();
@@ -340,7 +350,7 @@ int main(int argc, char** argv) {
   if (!errors->empty()) {
     std::string msg = "alignd: config '" + c.file + "':";
     for (const auto& e : *errors) msg += "\n  " + e;
-    std::fprintf(stderr, "%s\n", msg.c_str());
+    reportStartError(logTarget, msg);
     return kExitUsage;
   }
   request.disparity = c.disparity;
