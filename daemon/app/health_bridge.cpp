@@ -23,6 +23,10 @@ constexpr std::int64_t kRateWindowNs = 10'000'000'000;   // "rate over the last 
 constexpr std::int64_t kSampleEveryNs = 250'000'000;     // supervisor tick
 constexpr std::int64_t kStatusEveryNs = 5'000'000'000;   // STATUS= refresh without a change
 constexpr std::int64_t kDefaultStallNs = 5'000'000'000;  // no watchdog configured
+// A lost camera counts as being reconnected while its source lost it or made
+// a reconnection attempt within this long (releasing the lost camera and one
+// attempt against an address nobody answers took 13 s in a VM under TCG).
+constexpr std::int64_t kReconnectActivityNs = 60'000'000'000;
 constexpr double kMaxAltitudeM = 1e6;
 
 double seconds(std::int64_t ns) {
@@ -184,6 +188,21 @@ PipelineHealth::Derived PipelineHealth::deriveLocked(std::int64_t nowNs) {
     }
   } else if (!a.flowing) {
     a.reasons.push_back("no frame set written for " + fixed(seconds(a.stalledNs), 1) + " s");
+  }
+  reconnectActivity_.resize(d.snap.cameras.size(), 0);
+  reconnectActivityNs_.resize(d.snap.cameras.size(), 0);
+  for (std::size_t i = 0; i < d.snap.cameras.size(); ++i) {
+    const auto& c = d.snap.cameras[i];
+    const std::uint64_t activity = counterOf(c.sourceCounters, "connection_lost") +
+                                   counterOf(c.sourceCounters, "reconnect_attempts");
+    if (activity != reconnectActivity_[i]) {
+      reconnectActivity_[i] = activity;
+      reconnectActivityNs_[i] = nowNs;
+    }
+    if (!c.ended && !sourceConnected(c.sourceCounters) && activity > 0 &&
+        nowNs - reconnectActivityNs_[i] <= kReconnectActivityNs) {
+      a.reconnecting = true;
+    }
   }
   for (std::size_t i = 0; i < d.snap.cameras.size(); ++i) {
     const auto& c = d.snap.cameras[i];
@@ -648,6 +667,12 @@ void HealthBridge::superviseLoop() {
 
     if (ready && watchdog_ && now - lastPingNs >= pingEveryNs) {
       lastPingNs = now;
+      // A camera that is being reconnected is no hang: the daemon does what
+      // it should, health says why no sets flow, and a restart would bring
+      // the camera back no sooner. So the grace starts again while it is;
+      // a reconnection that makes no attempt for kReconnectActivityNs (stuck
+      // in a call) lets the stall limit run out as any other stall.
+      if (a.reconnecting) watchdog_->arm(now);
       if (watchdog_->shouldPing(now)) send(notifier_.watchdog());
     }
 

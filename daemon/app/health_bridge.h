@@ -70,6 +70,9 @@ class PipelineHealth final : public HealthProvider {
     bool flowing = false;        // a frame set went through the writer within the stall limit
     bool firstSet = false;       // at least one frame set was aligned
     std::int64_t stalledNs = 0;  // since the last frame set (or since start)
+    // A lost camera is being reconnected: it is not connected and its source
+    // lost it or made a reconnection attempt within the last minute.
+    bool reconnecting = false;
   };
 
   PipelineHealth(Pipeline& pipeline, const RigAligner& aligner, const HealthBridgeOptions& options,
@@ -133,6 +136,10 @@ class PipelineHealth final : public HealthProvider {
   std::deque<Sample> samples_;
   std::uint64_t lastProgress_ = 0;
   std::int64_t lastProgressNs_ = 0;
+  // Per camera: its source's connection_lost + reconnect_attempts and when
+  // that sum last moved.
+  std::vector<std::uint64_t> reconnectActivity_;
+  std::vector<std::int64_t> reconnectActivityNs_;
   std::optional<double> requestedPx_;
   std::optional<double> requestedAltitudeM_;
 };
@@ -140,8 +147,8 @@ class PipelineHealth final : public HealthProvider {
 // Everything the service side of a run needs beside the pipeline: the health
 // socket (HealthServer on a PipelineHealth) and a supervisor thread that tells
 // systemd READY=1, STATUS=, WATCHDOG=1 (only while frame sets flow, decided by
-// WatchdogPolicy) and STOPPING=1, and logs per-frame problems as one summary
-// line per interval.
+// WatchdogPolicy, or while a lost camera is being reconnected) and STOPPING=1,
+// and logs per-frame problems as one summary line per interval.
 //
 // State machine: created -> start() -> running -> beginStopping() (STOPPING=1,
 // state "stopping"; the socket keeps answering) -> stop() (thread joined,
