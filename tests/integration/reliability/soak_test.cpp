@@ -8,8 +8,8 @@
 //    (--overflow drop_newest, --inject-write-delay-ms standing in for slow
 //    storage): every drop is counted, captured = written + dropped per cause.
 //  - In both, resident memory stays flat: VmRSS (and the peak, VmHWM) at the
-//    end of the run is within kRssBoundKiB of what it was after the first 10%
-//    of the sets.
+//    end of the run is within 2 MiB per 9,000 sets (the figure) of
+//    what it was after the first 10% of the sets.
 //
 // Short form (the test command): ALIGND_SOAK_SETS (default 2000) sets of
 // ALIGND_SOAK_WIDTH x ALIGND_SOAK_HEIGHT (default 320x256). Long form (see
@@ -36,9 +36,13 @@ namespace fs = std::filesystem;
 using test::TempDir;
 
 constexpr int kRendered = 50;  // frames rendered once; the replay loops over them
-// The figure: RSS after 10,000 sets within 2 MB of RSS after 1,000.
-// Checked here between 10% of the sets and the end of the run.
+// The figure: RSS after 10,000 sets within 2 MB of RSS after 1,000,
+// i.e. 2 MiB per 9,000 sets. Checked here between 10% of the sets and the end
+// of the run, in proportion to the sets between the two samples: the short
+// form's 1,800 sets may grow 410 KiB, not the whole 2 MiB (five times the
+// rate).
 constexpr long kRssBoundKiB = 2048;
+constexpr long kRssBoundSets = 9000;
 // The overload half: the writer sleeps kWriteDelayMs per set (at most 100
 // sets/s) while the replay delivers kRateFps, twice that.
 constexpr int kWriteDelayMs = 10;
@@ -97,14 +101,17 @@ void expectFlatMemory(const std::vector<test::RunSample>& samples, long total) {
       << "the last sample (" << late.written << " sets) came too early";
   const long grewKiB = late.memory.rssKiB - early->memory.rssKiB;
   const long peakGrewKiB = late.memory.hwmKiB - early->memory.hwmKiB;
+  const long boundKiB =
+      kRssBoundKiB * static_cast<long>(late.written - early->written) / kRssBoundSets;
   std::printf("RSS after %llu sets: %ld KiB (peak %ld); after %llu sets: %ld KiB (peak %ld)\n",
               static_cast<unsigned long long>(early->written), early->memory.rssKiB,
               early->memory.hwmKiB, static_cast<unsigned long long>(late.written),
               late.memory.rssKiB, late.memory.hwmKiB);
-  EXPECT_LE(grewKiB, kRssBoundKiB) << "VmRSS grew by " << grewKiB << " KiB from set "
-                                   << early->written << " to set " << late.written;
-  EXPECT_LE(peakGrewKiB, kRssBoundKiB) << "VmHWM grew by " << peakGrewKiB << " KiB from set "
-                                       << early->written << " to set " << late.written;
+  EXPECT_LE(grewKiB, boundKiB) << "VmRSS grew by " << grewKiB << " KiB from set " << early->written
+                               << " to set " << late.written << " (bound " << boundKiB << " KiB)";
+  EXPECT_LE(peakGrewKiB, boundKiB)
+      << "VmHWM grew by " << peakGrewKiB << " KiB from set " << early->written << " to set "
+      << late.written << " (bound " << boundKiB << " KiB)";
 }
 
 // The index of the run's one session: rows with strictly increasing sequence
