@@ -3,7 +3,8 @@
 # apt-get, boots it under qemu (KVM where it works, TCG otherwise) and runs
 # guest/service_checks.sh there (label service-vm; exit 77, a skip with the
 # reason printed, without root, qemu, mmdebstrap or Debian's archive). The root
-# and its disk image are cached in the build tree (service-vm-cache/).
+# and its disk image are cached in the build tree (service-vm-cache/), or in
+# ALIGND_TEST_SERVICE_VM_CACHE (tools/test: outside the tree).
 execute_process(COMMAND dpkg --print-architecture OUTPUT_VARIABLE alignd_svm_arch
                 OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
 if(alignd_svm_arch STREQUAL "amd64" AND NOT CMAKE_CROSSCOMPILING)

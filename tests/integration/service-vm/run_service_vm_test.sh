@@ -70,7 +70,11 @@ done
 grep -q "CONFIG_RT_GROUP_SCHED=y" "/boot/config-$KVER" 2>/dev/null && \
   log "note: kernel $KVER has RT_GROUP_SCHED: SCHED_FIFO in a service's cgroup needs a runtime budget"
 
-mkdir -p "$WORK"
+# The root, the flight and the image live in ALIGND_TEST_SERVICE_VM_CACHE when
+# it is set (tools/test: outside the tree, so that a fresh clone reuses them),
+# else in the work directory; this run's own files in the work directory.
+CACHE="$(realpath -m "${ALIGND_TEST_SERVICE_VM_CACHE:-$WORK}")"
+mkdir -p "$WORK" "$CACHE"
 RUN="$WORK/run"
 rm -rf "$RUN"
 mkdir -p "$RUN"
@@ -90,28 +94,29 @@ DEPENDS="$(dpkg-deb -f "$DEB" Depends | tr ',' '\n' | sed -E 's/\|.*//; s/\(.*\)
 # ---- 2. the Debian 12 root with systemd (cached) ----
 GUEST_PKGS="$(sed 's/#.*//' "$HERE/guest/packages.txt" | tr -s ' \n' '\n' | grep . | sort -u | paste -sd, -)"
 KEY_A="$( { echo "1 $ARCH $MIRROR"; echo "$GUEST_PKGS"; echo "$DEPENDS"; } | sha256sum | cut -c1-16)"
-BASE="$WORK/base-$KEY_A.tar"
+BASE="$CACHE/base-$KEY_A.tar"
 if [[ ! -f "$BASE" ]]; then
   log "mmdebstrap: Debian 12 ($ARCH) with $GUEST_PKGS and the package's Depends"
   if ! mmdebstrap --quiet --mode=root --variant=apt --architectures="$ARCH" \
-       --include="$GUEST_PKGS,$DEPENDS" bookworm "$WORK/base.partial.tar" "$MIRROR" > "$RUN/mmdebstrap.log" 2>&1; then
+       --include="$GUEST_PKGS,$DEPENDS" bookworm "$CACHE/base.partial.$$.tar" "$MIRROR" > "$RUN/mmdebstrap.log" 2>&1; then
     tail -n 20 "$RUN/mmdebstrap.log"
-    rm -f "$WORK/base.partial.tar"
+    rm -f "$CACHE/base.partial.$$.tar"
     skip "cannot make the Debian 12 root (mmdebstrap failed: Debian's archive $MIRROR not reachable?)"
   fi
-  rm -f "$WORK"/base-*.tar
-  mv "$WORK/base.partial.tar" "$BASE"
+  rm -f "$CACHE"/base-*.tar
+  mv "$CACHE/base.partial.$$.tar" "$BASE"  # whole or not at all for a run beside this one
 fi
 
 # ---- 3. the disk image: the root with the package installed by apt-get (cached) ----
 # What the image steps below are: a change to them makes a new image.
 IMAGE_STEPS_REV="$(sed -n '/^# ---- 3\./,/^# ---- 4\./p' "$0" | sha256sum | cut -c1-16)"
 KEY_B="$( { echo "$KEY_A $IMAGE_STEPS_REV"; dpkg-deb -f "$DEB"; dpkg-deb -I "$DEB" md5sums; } | sha256sum | cut -c1-16)"
-IMAGE="$WORK/root-$KEY_B.ext4"
+IMAGE="$CACHE/root-$KEY_B.ext4"
 if [[ ! -f "$IMAGE" ]]; then
   log "making the guest image (package $(basename "$DEB"))"
-  TREE="$WORK/tree"
+  TREE="$CACHE/tree.$$"
   rm -rf "$TREE"
+  trap 'rm -rf "$TREE" "$CACHE/root.partial.$$.ext4"' EXIT  # a failed step leaves no tree behind
   mkdir -p "$TREE"
   tar -C "$TREE" -xf "$BASE"
   cp "$DEB" "$TREE/tmp/alignd.deb"
@@ -127,7 +132,7 @@ if [[ ! -f "$IMAGE" ]]; then
   rm -f "$TREE/tmp/alignd.deb"
   # A recorded flight for the replay config: 100 pairs at 5 Hz (20 s), rendered
   # once by the packaged simulator (30 s) and kept.
-  FLIGHT="$WORK/flight-320x256-100"
+  FLIGHT="$CACHE/flight-320x256-100"
   if [[ ! -f "$FLIGHT/calibration.yml" ]]; then
     inroot "alignd-simulate --out /tmp/flight --frames 100 --fps 5 --altitude 80 \
             --width 320 --height 256 --format pgm" > "$RUN/simulate.log" 2>&1 \
@@ -163,10 +168,10 @@ UNIT
   ln -sf ../alignd-vmtest.service "$TREE/etc/systemd/system/multi-user.target.wants/alignd-vmtest.service"
   mkdir -p "$TREE/mnt/payload-ssd"
   SIZE_MB=$(( $(du -sm "$TREE" | cut -f1) * 13 / 10 + 300 ))
-  rm -f "$WORK"/root-*.ext4
-  mke2fs -q -t ext4 -L alignd-root -d "$TREE" "$WORK/root.partial.ext4" "${SIZE_MB}M" \
+  rm -f "$CACHE"/root-*.ext4
+  mke2fs -q -t ext4 -L alignd-root -d "$TREE" "$CACHE/root.partial.$$.ext4" "${SIZE_MB}M" \
     || { echo "FAILED: mke2fs -d of the guest root" >&2; exit 1; }
-  mv "$WORK/root.partial.ext4" "$IMAGE"
+  mv "$CACHE/root.partial.$$.ext4" "$IMAGE"
   rm -rf "$TREE"
 fi
 
