@@ -2,8 +2,11 @@
 #   core     -> OpenCV core only (frames, pool, queues)
 #   align    -> core, OpenCV (calibration, maps); knows nothing of cameras
 #   storage  -> core, libdeflate, libzstd, libpng (session files, index; no OpenCV imgcodecs)
-#   pipeline -> core, align, storage, drivers (the stages and their threads)
-#   app      -> everything (config, command line, main)
+#   pipeline -> core, align, storage (the stages and their threads); it holds
+#               the camera interface the drivers implement (frame_source.h)
+#               and names no driver
+#   app      -> everything (config, command line, main): the only place that
+#               names concrete drivers
 
 add_library(alignd_core STATIC
   core/frame.cpp

@@ -1,6 +1,7 @@
-# Camera sources behind one interface (frame_source.h), one folder per source.
-# Drivers depend on the frame types of daemon/core only: they know nothing of
-# alignment or storage.
+# Camera sources behind one interface, one folder per source. The interface
+# is the pipeline's (daemon/pipeline/frame_source.h, alignd::source_api):
+# drivers depend on it and on the frame types of daemon/core only, and know
+# nothing of alignment or storage.
 add_subdirectory(replay)
 add_subdirectory(aravis)
 add_subdirectory(v4l2)

@@ -9,7 +9,7 @@
 
 #include "daemon/core/status.h"
 #include "daemon/core/yaml_reader.h"
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 
 namespace alignd {
 

@@ -5,7 +5,7 @@
 #include <vector>
 
 #include "daemon/app/daemon_config.h"
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 #include "drivers/gpio/rig_trigger.h"
 
 namespace alignd {

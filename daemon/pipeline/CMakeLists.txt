@@ -1,4 +1,11 @@
 # The pipeline stages and their threads: capture hand-off, pairing, align, write.
+
+# The camera interface (frame_source.h: FrameSource, FrameSink) that the
+# drivers implement and the pipeline consumes; header only, frame types only.
+add_library(alignd_source_api INTERFACE)
+add_library(alignd::source_api ALIAS alignd_source_api)
+target_link_libraries(alignd_source_api INTERFACE alignd::core)
+
 # Pairing and the latency window depend on the frame types only.
 add_library(alignd_pairing STATIC
   frame_pairer.cpp
@@ -17,5 +24,5 @@ alignd_set_warnings(alignd_planner)
 
 add_library(alignd_pipeline STATIC capture_sink.cpp pipeline.cpp set_quality.cpp)
 add_library(alignd::pipeline ALIAS alignd_pipeline)
-target_link_libraries(alignd_pipeline PUBLIC alignd::pairing alignd::planner alignd::align alignd::tracking alignd::storage spdlog::spdlog)
+target_link_libraries(alignd_pipeline PUBLIC alignd::source_api alignd::pairing alignd::planner alignd::align alignd::tracking alignd::storage spdlog::spdlog)
 alignd_set_warnings(alignd_pipeline)

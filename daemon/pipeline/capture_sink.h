@@ -8,7 +8,7 @@
 #include "daemon/core/frame_pool.h"
 #include "daemon/core/spsc_queue.h"
 #include "daemon/core/wakeup.h"
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 
 namespace alignd {
 

@@ -23,11 +23,11 @@
 #include "daemon/core/wakeup.h"
 #include "daemon/pipeline/capture_sink.h"
 #include "daemon/pipeline/frame_pairer.h"
+#include "daemon/pipeline/frame_source.h"
 #include "daemon/pipeline/latency_window.h"
 #include "daemon/pipeline/planner/disparity_planner.h"
 #include "daemon/pipeline/set_quality.h"
 #include "daemon/storage/session_writer.h"
-#include "drivers/frame_source.h"
 
 namespace alignd {
 

@@ -6,7 +6,7 @@ if(TARGET PkgConfig::ARAVIS)
     trigger_matcher.cpp)
   add_library(alignd::driver_aravis ALIAS alignd_driver_aravis)
   target_link_libraries(alignd_driver_aravis
-    PUBLIC alignd::core opencv_core Threads::Threads
+    PUBLIC alignd::source_api alignd::core opencv_core Threads::Threads
     PRIVATE PkgConfig::ARAVIS spdlog::spdlog)
   alignd_set_warnings(alignd_driver_aravis)
 endif()

@@ -13,9 +13,9 @@
 
 #include "daemon/core/clock_jump.h"
 #include "daemon/core/status.h"
+#include "daemon/pipeline/frame_source.h"
 #include "drivers/aravis/software_trigger_group.h"
 #include "drivers/aravis/trigger_matcher.h"
-#include "drivers/frame_source.h"
 
 namespace alignd {
 

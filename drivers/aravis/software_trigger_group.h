@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "daemon/core/status.h"
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 
 namespace alignd {
 

@@ -9,7 +9,8 @@ if(TARGET PkgConfig::GPIOD)
   # gpio_config.cpp: the `trigger:` config section.
   add_library(alignd_driver_gpio STATIC gpio_trigger.cpp gpio_config.cpp)
   add_library(alignd::driver_gpio ALIAS alignd_driver_gpio)
-  target_link_libraries(alignd_driver_gpio PUBLIC alignd::core alignd::trigger_log alignd::yaml
+  target_link_libraries(alignd_driver_gpio
+                        PUBLIC alignd::source_api alignd::core alignd::trigger_log alignd::yaml
                         PRIVATE PkgConfig::GPIOD Threads::Threads)
   alignd_set_warnings(alignd_driver_gpio)
 endif()

@@ -7,7 +7,7 @@
 #include <thread>
 
 #include "daemon/core/status.h"
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 #include "drivers/gpio/rig_trigger.h"
 #include "drivers/gpio/trigger_log.h"
 

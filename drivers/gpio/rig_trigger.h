@@ -3,7 +3,7 @@
 #include <string>
 
 #include "daemon/core/status.h"
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 #include "drivers/gpio/trigger_log.h"
 
 namespace alignd {

@@ -18,7 +18,7 @@ install(TARGETS alignd_replay_decode LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
 
 add_library(alignd_driver_replay STATIC pgm_reader.cpp replay_decoder.cpp replay_source.cpp)
 add_library(alignd::driver_replay ALIAS alignd_driver_replay)
-target_link_libraries(alignd_driver_replay PUBLIC alignd::core opencv_core
+target_link_libraries(alignd_driver_replay PUBLIC alignd::source_api alignd::core opencv_core
                       PRIVATE opencv_imgproc ${CMAKE_DL_LIBS})
 alignd_set_warnings(alignd_driver_replay)
 # Where replay_decoder.cpp looks for the module: beside the build when the

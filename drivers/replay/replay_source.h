@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "daemon/core/wakeup.h"
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 
 namespace alignd {
 

@@ -6,7 +6,7 @@
 #include <thread>
 #include <vector>
 
-#include "drivers/frame_source.h"
+#include "daemon/pipeline/frame_source.h"
 #include "drivers/v4l2/pixel_unpack.h"
 
 struct v4l2_buffer;

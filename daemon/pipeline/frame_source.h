@@ -9,6 +9,11 @@
 #include "daemon/core/frame.h"
 #include "daemon/core/status.h"
 
+// The camera interface the pipeline consumes. It lives with its consumer: the
+// drivers (drivers/replay, aravis, v4l2) implement it, the pipeline never
+// names one of them, and only the executable's composition (daemon/app)
+// creates concrete sources.
+
 namespace alignd {
 
 // The pipeline's side of one camera's hand-off, given to a source by start().
