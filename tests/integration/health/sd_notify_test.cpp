@@ -5,10 +5,12 @@
 #include <poll.h>
 #include <signal.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <sys/un.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -66,6 +68,24 @@ bool startsWith(const std::string& s, const char* prefix) {
   return s.rfind(prefix, 0) == 0;
 }
 
+// When each set of a session was written: the later modification time of its
+// files (ns, CLOCK_REALTIME), in index order.
+std::vector<std::int64_t> setWriteTimesNs(const std::filesystem::path& session, int cameras) {
+  std::vector<std::int64_t> out;
+  for (const auto& row : test::readIndex(session)) {
+    std::int64_t latest = 0;
+    for (int c = 0; c < cameras; ++c) {
+      const auto file = row.find("file_cam" + std::to_string(c));
+      struct stat st {};
+      if (file == row.end() || stat((session / file->second).c_str(), &st) != 0) return {};
+      latest =
+          std::max(latest, std::int64_t{st.st_mtim.tv_sec} * 1'000'000'000 + st.st_mtim.tv_nsec);
+    }
+    out.push_back(latest);
+  }
+  return out;
+}
+
 TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
   TempDir dir;
   std::string log;
@@ -74,8 +94,12 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
 
   // 30 frames at 10 FPS, a 6 s hole, then 600 more at 10 FPS (the test ends
   // the run with SIGTERM long before). The watchdog interval is 2 s: a stall
-  // is a second without a set written, ten frame periods, which a loaded
-  // machine does not reach while the sets flow; the hole is six of them.
+  // is a second without a set written (WATCHDOG_USEC / 2), ten frame periods;
+  // the hole is six of them. The hole's stall is told apart by its STATUS=
+  // line, which counts the sets written: 30, all those before the hole. (The
+  // largest gap between two sets written while they flow, printed below, was
+  // 108-128 ms in 15 runs at a load average of 9-11 here, 148-220 ms in 8
+  // beside stress-ng --cpu 2 --io 1 --vm 1 at 18-19: the limit is 4.5x that.)
   constexpr int kBefore = 30;
   constexpr int kFrames = 630;
   std::vector<std::int64_t> ts;
@@ -92,6 +116,14 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
                  {{"NOTIFY_SOCKET", notifyPath.string()}, {"WATCHDOG_USEC", "2000000"}});
   ASSERT_GT(d.pid(), 0);
 
+  // The hole's stall: no set written for the stall limit after the 30th.
+  const std::string holeWritten = "| " + std::to_string(kBefore) + " sets written";
+  auto isHoleStall = [&](const std::string& m) {
+    return startsWith(m, "STATUS=degraded") &&
+           m.find("no frame set written") != std::string::npos &&
+           m.find(holeWritten) != std::string::npos;
+  };
+
   // Collect until pings have resumed after the hole for a while, then SIGTERM
   // and collect to the end.
   std::vector<std::string> messages;
@@ -100,9 +132,7 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
   while (pingsAfterStall < 4 && std::chrono::steady_clock::now() < deadline) {
     for (auto& m : notify.receive(200)) {
-      if (startsWith(m, "STATUS=degraded") && m.find("no frame set written") != std::string::npos) {
-        sawStall = true;
-      }
+      if (isHoleStall(m)) sawStall = true;
       if (sawStall && m == "WATCHDOG=1") ++pingsAfterStall;
       messages.push_back(std::move(m));
     }
@@ -129,9 +159,7 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
                            [](const std::string& m) { return m == "WATCHDOG=1"; }));
 
   // Pings while the first 30 sets flow.
-  const auto stall = std::find_if(messages.begin(), messages.end(), [](const std::string& m) {
-    return startsWith(m, "STATUS=degraded") && m.find("no frame set written") != std::string::npos;
-  });
+  const auto stall = std::find_if(messages.begin(), messages.end(), isHoleStall);
   ASSERT_NE(stall, messages.end());
   EXPECT_GE(std::count(ready, stall, "WATCHDOG=1"), 2);
 
@@ -150,6 +178,22 @@ TEST(SdNotifyTest, ReadyStatusWatchdogOnlyWhileSetsFlowAndStopping) {
   EXPECT_GT(stopping, recovered);
   EXPECT_EQ(std::count(stopping, messages.end(), "READY=1"), 0);
   EXPECT_NE(d.stderrText().find("SIGTERM"), std::string::npos);
+
+  // The margin: the largest gap between two sets written while they flowed
+  // (the hole's excluded), against the stall limit.
+  std::filesystem::path session;
+  for (const auto& e : std::filesystem::directory_iterator(d.outRoot())) {
+    if (e.is_directory()) session = e.path();
+  }
+  const std::vector<std::int64_t> written = setWriteTimesNs(session, 2);
+  ASSERT_GT(written.size(), static_cast<std::size_t>(kBefore));
+  std::int64_t flowingGap = 0;
+  for (std::size_t i = 1; i < written.size(); ++i) {
+    if (i != kBefore) flowingGap = std::max(flowingGap, written[i] - written[i - 1]);
+  }
+  std::printf("sets written: %zu; largest gap while they flowed %.0f ms, hole %.0f ms\n",
+              written.size(), static_cast<double>(flowingGap) * 1e-6,
+              static_cast<double>(written[kBefore] - written[kBefore - 1]) * 1e-6);
 }
 
 }  // namespace
