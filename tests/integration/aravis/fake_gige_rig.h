@@ -291,10 +291,14 @@ class AligndRunFixture : public ::testing::Test {
   }
   // Every row complete, in sequence, both files there, and both frames of one
   // firing: host receive times apart by the fake camera's 40 ms trigger poll
-  // plus scheduling (~100 ms seen on a loaded machine). A pairing off by one
-  // firing would put them a period apart in every row: the median gap is
-  // under half a period, and no row's reaches a whole one (a late frame on a
-  // loaded machine may take most of one).
+  // plus scheduling. A pairing off by one firing would put them a period
+  // apart in every row: the median gap is under half a period, and no row's
+  // reaches a whole one. Measured at 5 Hz (the gaps printed below, 50 sets a
+  // run): median 0.6-7.4 ms, largest 40-116 ms in 10 runs at a load average
+  // of 11-14; median 7.3-16.6 ms, largest 47-93 ms in 8 runs beside stress-ng
+  // --cpu 2 --io 1 --vm 1 (load 17-18); camera 1 paired one firing late
+  // (broken on purpose): median 200.5 ms, largest 297 ms. So the row bound
+  // leaves 84 ms above the largest gap seen, the median's 83 ms.
   void checkIndex(std::int64_t periodNs) {
     auto rowsRead = readIndex(session() / "index.csv");
     ASSERT_TRUE(rowsRead) << rowsRead.message();
@@ -316,6 +320,9 @@ class AligndRunFixture : public ::testing::Test {
     if (!gaps.empty()) {
       std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
       EXPECT_LT(gaps[gaps.size() / 2], periodNs / 2) << "median gap between the cameras";
+      std::printf("index: %zu sets; gap between the cameras: median %.1f ms, largest %.1f ms\n",
+                  gaps.size(), static_cast<double>(gaps[gaps.size() / 2]) * 1e-6,
+                  static_cast<double>(*std::max_element(gaps.begin(), gaps.end())) * 1e-6);
     }
   }
 
