@@ -86,12 +86,16 @@ TEST(Overload, ASlowWriterCostsCountedDropsNeverAStalledCameraAndLatencyStaysBou
   // at most alignedSets - 1 sets ahead of it at the writer, each costing the
   // injected delay plus its write (allowed as much again: the margin), and it
   // waited at most the pairing wait (two frame periods) before the align stage.
-  // The median set is within that bound. The p99 of a run this short is in
-  // effect its slowest set, which one stall of the machine (page-cache
-  // writeback, descheduling) can hold up by a few hundred ms: it is allowed
-  // twice the bound. A writer queue that grew without bound (sets waiting
-  // for the writer instead of being dropped) would pass neither: its latency
-  // climbs towards the length of the run.
+  // The median set is within that bound. The p99 of a run this short (about
+  // 60 sets written) is in effect its slowest set, which one stall of the
+  // machine (page-cache writeback, descheduling) can hold up by a few hundred
+  // ms: it is allowed twice the bound, 840 ms. Measured (the line printed
+  // below): p99 201-222 ms in 23 runs at a load average of 2-10, 276-364 ms
+  // in 7 beside stress-ng --cpu 2 --io 1 --vm 1 (load 15-17): 2.3x under
+  // the allowance at worst. A writer queue that grew without bound (sets
+  // waiting for the writer instead of being dropped) passes neither: with 64
+  // aligned sets and a 64-deep writer queue (broken on purpose) p50 was
+  // 2566 ms and p99 3272 ms, climbing towards the length of the run.
   const PipelineOptions defaults;  // what `alignd replay` runs with
   const double periodMs = 1000.0 / kRateFps;
   const double boundMs =
@@ -113,9 +117,10 @@ TEST(Overload, ASlowWriterCostsCountedDropsNeverAStalledCameraAndLatencyStaysBou
   EXPECT_LE(worstP99, 2 * boundMs) << "health latency_ms.p99 over the run";
   EXPECT_TRUE(reported) << "health never named the drops in its reasons";
   std::printf(
-      "written %llu of %llu; p99 capture->written %.1f ms (health worst %.1f), bound %.1f\n",
+      "written %llu of %llu; capture->written p50 %.1f ms, p99 %.1f ms (health worst %.1f), "
+      "bound %.1f (p99: %.1f)\n",
       static_cast<unsigned long long>(s->written), static_cast<unsigned long long>(total),
-      s->latencyP99Ms, worstP99, boundMs);
+      s->latencyP50Ms, s->latencyP99Ms, worstP99, boundMs, 2 * boundMs);
 }
 
 }  // namespace
