@@ -90,7 +90,7 @@ TEST(Overload, ASlowWriterCostsCountedDropsNeverAStalledCameraAndLatencyStaysBou
   // 60 sets written) is in effect its slowest set, which one stall of the
   // machine (page-cache writeback, descheduling) can hold up by a few hundred
   // ms: it is allowed twice the bound, 840 ms. Measured (the line printed
-  // below): p99 201-222 ms in 23 runs at a load average of 2-10, 276-364 ms
+  // below): p99 201-222 ms in 28 runs at a load average of 2-8, 276-364 ms
   // in 7 beside stress-ng --cpu 2 --io 1 --vm 1 (load 15-17): 2.3x under
   // the allowance at worst. A writer queue that grew without bound (sets
   // waiting for the writer instead of being dropped) passes neither: with 64
