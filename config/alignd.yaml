@@ -147,7 +147,7 @@ pipeline:
   # placement below then covers the remap), 0 = one per core (shorter align
   # time, more CPU), or a count up to 256 (default 1).
   worker_threads: 1
-  pairing_tolerance_ms: 0   # frames closer than this pair; 0 = a quarter of the frame period (default 0)
+  pairing_tolerance_ms: 0   # frames whose capture times are closer than this pair; 0 = a quarter of the frame period (default 0)
   pairing_max_wait_ms: 0    # live: how long a frame waits for its partners; 0 = two frame periods
 
 # Where aligned frames go: one directory per recording session under `root`.

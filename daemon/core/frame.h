@@ -26,9 +26,17 @@ struct FrameInfo {
   std::int64_t deviceTimestampNs = 0;  // the device's clock (its own epoch)
   std::int64_t hostMonotonicNs = 0;    // CLOCK_MONOTONIC when the host received it
   std::int64_t hostRealtimeNs = 0;     // CLOCK_REALTIME when the host received it
-  // The pairing clock: nanoseconds UTC in one clock common to all cameras of the
-  // rig (recorded timestamps in replay, host receive time or offset-corrected
-  // device time for live cameras). This is what the index records.
+  // The capture clock, one for every camera of the rig: when the image was
+  // taken, in ns. Live cameras: CLOCK_MONOTONIC of the trigger edge where
+  // there is one (the GPIO edge, the software trigger's firing), else of the
+  // driver's own monotonic stamp, else of the host's receipt. A replay: the
+  // recorded time (the recording's clock stands in for the flight's host
+  // clock). Pairing, the disparity tracker and the pose lookup use it; it
+  // never steps with the wall clock.
+  std::int64_t captureNs = 0;
+  // UTC for the files: nanoseconds since the Unix epoch (recorded timestamps in
+  // replay, host receive time or offset-corrected device time for live
+  // cameras). The index records it; nothing on the frame path compares it.
   std::int64_t timestampNs = 0;
   std::int64_t triggerId = -1;  // trigger pulse id where the source knows it, else -1
   FrameStatus status = FrameStatus::kOk;

@@ -26,8 +26,14 @@ struct FrameSet {
   std::array<Frame*, kMaxCameras> frames{};  // raw (pairing -> align) or aligned (align -> write)
   double disparityPx = 0.0;
   DisparitySource disparitySource = DisparitySource::kFixed;
-  std::int64_t alignNs = 0;             // time spent in the remaps of this set
-  std::int64_t firstCaptureMonoNs = 0;  // earliest host receive time, for latency
+  std::int64_t alignNs = 0;  // time spent in the remaps of this set
+  // The set's capture time (FrameInfo::captureNs): the reference camera's,
+  // within the pairing tolerance of every frame's when paired by time, the
+  // same trigger's when paired by trigger id.
+  std::int64_t captureNs = 0;
+  // CLOCK_MONOTONIC of the host's receipt of the set's first frame: where the
+  // latency figures start (a replay's capture clock is the recording's).
+  std::int64_t firstReceiptMonoNs = 0;
 };
 
 }  // namespace alignd

@@ -29,6 +29,10 @@ struct SetPlan {
 // What is known about a set once it is aligned and measured; the index row is
 // written from it.
 struct SetRecord {
+  // The set's capture time on the capture clock (FrameSet::captureNs):
+  // CLOCK_MONOTONIC live, the recording's clock in a replay. What is looked up
+  // at the set's time (the pose) is looked up at this one.
+  std::int64_t captureNs = 0;
   double disparityPx = 0.0;  // the disparity the set was aligned with
   DisparitySource disparitySource = DisparitySource::kFixed;
   std::int64_t alignNs = 0;                                // time in the remaps

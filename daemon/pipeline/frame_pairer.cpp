@@ -11,7 +11,7 @@ void FramePairer::add(Frame* frame, PairingOutput& out) {
   Ring& ring = rings_[cam];
   if (ring.size == kMaxPending) dropFront(cam, out);
   ring.pushBack(frame);
-  newestNs_ = std::max(newestNs_, frame->info.timestampNs);
+  newestNs_ = std::max(newestNs_, frame->info.captureNs);
   match(out);
 }
 
@@ -29,7 +29,7 @@ void FramePairer::match(PairingOutput& out) {
       // Some camera has nothing: frames of the others that waited too long go.
       for (int c = 0; c < n; ++c) {
         while (rings_[c].size > 0 &&
-               newestNs_ - rings_[c].front()->info.timestampNs > options_.maxWaitNs) {
+               newestNs_ - rings_[c].front()->info.captureNs > options_.maxWaitNs) {
           dropFront(c, out);
         }
       }
@@ -42,7 +42,7 @@ void FramePairer::match(PairingOutput& out) {
     std::int64_t hi = std::numeric_limits<std::int64_t>::min();
     for (int c = 0; c < n; ++c) {
       const FrameInfo& info = rings_[c].front()->info;
-      const std::int64_t key = byTrigger ? info.triggerId : info.timestampNs;
+      const std::int64_t key = byTrigger ? info.triggerId : info.captureNs;
       lo = std::min(lo, key);
       hi = std::max(hi, key);
     }
@@ -51,19 +51,20 @@ void FramePairer::match(PairingOutput& out) {
       FrameSet set;
       set.seq = setsMade_++;
       set.cameras = n;
-      set.firstCaptureMonoNs = std::numeric_limits<std::int64_t>::max();
+      set.firstReceiptMonoNs = std::numeric_limits<std::int64_t>::max();
       for (int c = 0; c < n; ++c) {
         set.frames[c] = rings_[c].popFront();
-        set.firstCaptureMonoNs =
-            std::min(set.firstCaptureMonoNs, set.frames[c]->info.hostMonotonicNs);
+        set.firstReceiptMonoNs =
+            std::min(set.firstReceiptMonoNs, set.frames[c]->info.hostMonotonicNs);
       }
+      set.captureNs = set.frames[0]->info.captureNs;
       out.onSet(set);
       continue;
     }
     // The heads that are too old for the newest head can never be matched.
     for (int c = 0; c < n; ++c) {
       const FrameInfo& info = rings_[c].front()->info;
-      const std::int64_t key = byTrigger ? info.triggerId : info.timestampNs;
+      const std::int64_t key = byTrigger ? info.triggerId : info.captureNs;
       if (key < hi - slack) dropFront(c, out);
     }
   }

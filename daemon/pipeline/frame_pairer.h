@@ -12,10 +12,10 @@ namespace alignd {
 
 struct PairingOptions {
   int cameras = 2;
-  // Frames whose pairing timestamps differ by at most this belong to one set
-  // (default: a quarter of the frame period, set by the caller).
+  // Frames whose capture times (FrameInfo::captureNs) differ by at most this
+  // belong to one set (default: a quarter of the frame period, set by the caller).
   std::int64_t toleranceNs = 50'000'000;
-  // A frame that has waited this long (in the pairing clock, against the newest
+  // A frame that has waited this long (in the capture clock, against the newest
   // frame of any camera) for its partners is dropped as unmatched. Infinite for
   // replay as fast as possible, where one camera may run ahead of another.
   std::int64_t maxWaitNs = std::numeric_limits<std::int64_t>::max();
@@ -35,10 +35,10 @@ class PairingOutput {
 //
 // Rule: frames of each camera arrive in capture order. When every camera has a
 // frame waiting, the heads are compared: by trigger id when all heads carry
-// one, else by timestamp. Equal ids (or timestamps within the tolerance) make a
-// set; otherwise every head older than the newest head (by id, or by more than
-// the tolerance) can never find its partners — the partners would have to be
-// older than frames already received — and is dropped as unmatched. So a set is
+// one, else by capture time. Equal ids (or capture times within the tolerance)
+// make a set, whose capture time is the reference camera's; otherwise every head older than the
+// newest head (by id, or by more than the tolerance) can never find its partners — the partners
+// would have to be older than frames already received — and is dropped as unmatched. So a set is
 // never made of frames of different trigger instants, and each frame is either
 // in exactly one set or counted unmatched exactly once.
 //

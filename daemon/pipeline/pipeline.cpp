@@ -278,6 +278,7 @@ void Pipeline::alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out) {
   const std::int64_t t1 = monotonicNs();
   item.aligned = raw;
   for (int c = 0; c < raw.cameras; ++c) item.aligned.frames[c] = out[c];
+  item.record.captureNs = raw.captureNs;
   item.record.disparityPx = item.plan.disparityPx();
   item.record.disparitySource = item.plan.source;
   item.record.alignNs = t1 - t0;
@@ -384,7 +385,7 @@ void Pipeline::writeSet(const SetItem& item) {
   storageState_.store(static_cast<int>(session_->state()), std::memory_order_relaxed);
   if (s) {
     setsWritten_.fetch_add(1, std::memory_order_relaxed);
-    latency_.add(monotonicNs() - item.aligned.firstCaptureMonoNs);
+    latency_.add(monotonicNs() - item.aligned.firstReceiptMonoNs);
     return;
   }
   setsNotStored_.fetch_add(1, std::memory_order_relaxed);

@@ -410,7 +410,7 @@ AravisSource::FireResult AravisSource::fireSoftwareTrigger(std::int64_t triggerI
   // Published before the command, so that the frame it starts always finds it.
   const std::uint64_t n = triggersPublished_.load(std::memory_order_relaxed);
   triggerRing_[n % kTriggerRing].store(triggerId, std::memory_order_relaxed);
-  triggerSentNs_[n % kTriggerRing].store(realtimeNs(), std::memory_order_relaxed);
+  triggerSentNs_[n % kTriggerRing].store(monotonicNs(), std::memory_order_relaxed);
   triggersPublished_.store(n + 1, std::memory_order_release);
   GError* error = nullptr;
   arv_camera_software_trigger(session_->camera, &error);
@@ -564,7 +564,8 @@ void AravisSource::watchClock(std::int64_t deviceNs, std::int64_t receivedMonoto
       name_, static_cast<double>(jump) * 1e-9, clockWatch_.jumps());
 }
 
-std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int64_t deviceNs) {
+std::int64_t AravisSource::matchTrigger(std::int64_t leaderMonotonicNs, std::int64_t deviceNs,
+                                        std::int64_t* firedNs) {
   if (options_.triggerMode != AravisTriggerMode::kSoftware) return -1;
   const std::uint64_t published = triggersPublished_.load(std::memory_order_acquire);
   if (published > triggersConsumed_ + kTriggerRing) {
@@ -578,7 +579,7 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
   };
   // Causality: only firings sent before the leader arrived can be answered.
   std::uint64_t end = triggersConsumed_;
-  while (end < published && sentNs(end) <= leaderRealtimeNs) ++end;
+  while (end < published && sentNs(end) <= leaderMonotonicNs) ++end;
   if (end == triggersConsumed_) {
     // More frames than firings: the camera ran a firing twice, or sent a
     // frame of its own. It goes on without an id (pairing falls back to time;
@@ -590,7 +591,7 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
         spdlog::warn(
             "{}: a frame received {:.1f} ms before the next firing was sent answers none; "
             "it has no trigger id ({} so far)",
-            name_, static_cast<double>(sentNs(triggersConsumed_) - leaderRealtimeNs) * 1e-6,
+            name_, static_cast<double>(sentNs(triggersConsumed_) - leaderMonotonicNs) * 1e-6,
             unmatched);
       } else {
         spdlog::warn(
@@ -606,7 +607,7 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
     offered[n - triggersConsumed_] = sentNs(n);
   const TriggerMatcher::Choice choice =
       matcher_.choose(offered.data(), static_cast<std::size_t>(end - triggersConsumed_),
-                      leaderRealtimeNs, deviceNs);
+                      leaderMonotonicNs, deviceNs);
   const std::uint64_t match = triggersConsumed_ + choice.index;
   if (choice.reanchored) {
     triggerReanchors_.store(matcher_.reanchors(), std::memory_order_relaxed);
@@ -620,6 +621,7 @@ std::int64_t AravisSource::matchTrigger(std::int64_t leaderRealtimeNs, std::int6
     triggerSkipped_.fetch_add(match - triggersConsumed_, std::memory_order_relaxed);
   }
   const std::int64_t id = triggerRing_[match % kTriggerRing].load(std::memory_order_relaxed);
+  *firedNs = sentNs(match);
   triggersConsumed_ = match + 1;
   triggersAnswered_.store(triggersConsumed_, std::memory_order_release);
   return id;
@@ -631,17 +633,16 @@ void AravisSource::handleBuffer(void* opaque, FrameSink& sink) {
   const std::int64_t hostRealtime = realtimeNs();
   const ArvBufferStatus status = arv_buffer_get_status(buffer);
   const std::uint64_t sequence = unwrapFrameId(arv_buffer_get_frame_id(buffer));
-  // When Aravis received the leader packet (ns, CLOCK_REALTIME), else now.
+  // When Aravis received the leader packet (ns, CLOCK_REALTIME), else now; and
+  // the same instant on CLOCK_MONOTONIC, so that a step of the host's own wall
+  // clock is taken neither for one of the camera's nor into the capture time.
   const auto received = static_cast<std::int64_t>(arv_buffer_get_system_timestamp(buffer));
   const std::int64_t receivedNs = received > 0 ? received : hostRealtime;
+  const std::int64_t receivedMonoNs = receivedNs - (hostRealtime - hostMonotonic);
   const auto deviceNs = static_cast<std::int64_t>(arv_buffer_get_timestamp(buffer));
-  // The camera's clock against the host's: the receive time on
-  // CLOCK_MONOTONIC, so that a step of the host's own wall clock is not taken
-  // for one of the camera's.
-  if (status == ARV_BUFFER_STATUS_SUCCESS) {
-    watchClock(deviceNs, receivedNs - (hostRealtime - hostMonotonic));
-  }
-  const std::int64_t triggerId = matchTrigger(receivedNs, deviceNs);
+  if (status == ARV_BUFFER_STATUS_SUCCESS) watchClock(deviceNs, receivedMonoNs);
+  std::int64_t captureNs = receivedMonoNs;  // the firing's time, when it answers one
+  const std::int64_t triggerId = matchTrigger(receivedMonoNs, deviceNs, &captureNs);
 
   switch (status) {
     case ARV_BUFFER_STATUS_SUCCESS:
@@ -707,6 +708,7 @@ void AravisSource::handleBuffer(void* opaque, FrameSink& sink) {
   info.deviceTimestampNs = deviceNs;
   info.hostMonotonicNs = hostMonotonic;
   info.hostRealtimeNs = hostRealtime;
+  info.captureNs = captureNs;
   info.timestampNs = receivedNs;
   info.triggerId = triggerId;
   info.status = FrameStatus::kOk;

@@ -81,16 +81,20 @@ struct AravisOptions {
 // packets, timeout, size mismatch, aborted, ...) is counted by status and
 // pushed back, never delivered.
 //
-// Timestamps: each GigE camera has its own clock with its own epoch, so
-// FrameInfo::timestampNs (the pairing clock) is the host's CLOCK_REALTIME at
-// which Aravis received the image's leader packet (arv_buffer_get_system_timestamp,
-// microsecond resolution), falling back to the pop time. deviceTimestampNs is
-// the camera's own timestamp; hostMonotonicNs/hostRealtimeNs are taken at pop.
+// Timestamps: each GigE camera has its own clock with its own epoch, so camera
+// clocks are never compared. FrameInfo::captureNs (the capture clock) is the
+// CLOCK_MONOTONIC time at which the software trigger the frame answers was
+// sent, else at which Aravis received the image's leader packet
+// (arv_buffer_get_system_timestamp, CLOCK_REALTIME with microsecond
+// resolution, taken onto CLOCK_MONOTONIC by the two clocks' difference at pop),
+// falling back to the pop time. timestampNs (UTC, for the files) is that
+// receipt on CLOCK_REALTIME. deviceTimestampNs is the camera's own timestamp;
+// hostMonotonicNs/hostRealtimeNs are taken at pop.
 // FrameInfo::sequence is the device frame id, unwrapped across the 16-bit wrap
 // of GVSP block ids (65535 is followed by 1) and restarted after a reconnection.
 //
 // Trigger ids (software trigger): the source keeps, per camera, the ids of the
-// firings sent to it and the host time (CLOCK_REALTIME) just before each was
+// firings sent to it and the host time (CLOCK_MONOTONIC) just before each was
 // sent. A frame answers a firing sent before its leader packet arrived
 // (causality) that no earlier frame answered; TriggerMatcher (see there)
 // chooses which: the first such firing for a stream's first frame, then the
@@ -178,7 +182,10 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   // Feeds clockWatch_; on a jump, counts it and drops the trigger matcher's
   // camera-time reference.
   void watchClock(std::int64_t deviceNs, std::int64_t receivedMonotonicNs);
-  std::int64_t matchTrigger(std::int64_t leaderRealtimeNs, std::int64_t deviceNs);
+  // The id of the firing the frame answers (-1: none) and, in *firedNs, when
+  // that firing was sent (CLOCK_MONOTONIC; untouched when none).
+  std::int64_t matchTrigger(std::int64_t leaderMonotonicNs, std::int64_t deviceNs,
+                            std::int64_t* firedNs);
   void snapshotStreamStats(Session& session, bool closing);
   void handleLoss();
   void markLost(const char* why);
@@ -212,7 +219,7 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   // Software trigger ids: written by the trigger thread (slot, then count with
   // release), read by the capture thread (count with acquire, then slot).
   std::array<std::atomic<std::int64_t>, kTriggerRing> triggerRing_{};
-  std::array<std::atomic<std::int64_t>, kTriggerRing> triggerSentNs_{};  // CLOCK_REALTIME
+  std::array<std::atomic<std::int64_t>, kTriggerRing> triggerSentNs_{};  // CLOCK_MONOTONIC
   std::atomic<std::uint64_t> triggersPublished_{0};
   std::uint64_t triggersConsumed_ = 0;  // capture thread only
   // triggersConsumed_ as seen from stop() (which waits for the last frames).

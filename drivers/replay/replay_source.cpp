@@ -572,6 +572,9 @@ void ReplaySource::run(FrameSink* sink) {
     f->info.sequence = static_cast<std::uint64_t>(i);
     f->info.timestampNs = timestamp;
     f->info.deviceTimestampNs = timestamp;
+    // The recording's clock is the capture clock: a replay's pairing, tracking
+    // and pose lookup do not depend on when (or how fast) it is played.
+    f->info.captureNs = timestamp;
     f->info.triggerId = -1;
     f->info.status = FrameStatus::kOk;
     f->info.hostMonotonicNs = monotonicNs();

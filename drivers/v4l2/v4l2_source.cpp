@@ -442,12 +442,14 @@ void V4l2Source::handleBuffer(FrameSink& sink, const v4l2_buffer& buf) {
   info.hostMonotonicNs = hostMono;
   info.hostRealtimeNs = hostReal;
   info.timestampNs = monotonicStamp ? deviceNs + realtimeOffsetNs_ : hostReal;
-  info.triggerId =
-      options_.triggers != nullptr
-          ? options_.triggers
-                ->closest(frameMono + options_.triggerOffsetNs, options_.triggerToleranceNs)
-                .id
-          : -1;
+  const TriggerEvent edge = options_.triggers != nullptr
+                                ? options_.triggers->closest(frameMono + options_.triggerOffsetNs,
+                                                             options_.triggerToleranceNs)
+                                : TriggerEvent{};
+  info.triggerId = edge.id;
+  // The capture time: the trigger edge that exposed the frame, else the
+  // driver's stamp (or the receipt).
+  info.captureNs = edge.id >= 0 ? edge.monotonicNs : frameMono;
   info.status = FrameStatus::kOk;
   frames_.fetch_add(1, std::memory_order_relaxed);
   sink.deliver(frame);

@@ -58,9 +58,11 @@ struct V4l2Options {
 // that path allocates or locks.
 //
 // Timestamps: the driver's buffer timestamp (V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC)
-// goes to deviceTimestampNs; timestampNs is that plus the CLOCK_REALTIME -
-// CLOCK_MONOTONIC offset measured at start(). A driver that only copies
-// timestamps (or stamps none) gets the host receive time instead. Which clock
+// goes to deviceTimestampNs; timestampNs (UTC, for the files) is that plus the
+// CLOCK_REALTIME - CLOCK_MONOTONIC offset measured at start(). A driver that
+// only copies timestamps (or stamps none) gets the host receive time instead.
+// captureNs is the CLOCK_MONOTONIC time of the trigger edge the frame was
+// labelled with, else the driver's monotonic stamp, else the receive time. Which clock
 // and which instant (start of exposure or end of frame) the driver stamped are
 // counted per frame ("timestamp_monotonic", "timestamp_copy",
 // "timestamp_unknown", "timestamp_start_of_exposure", "timestamp_end_of_frame")

@@ -178,9 +178,7 @@ void DisparityPlanner::observe(const FrameSet& aligned, const SetPlan& plan) {
 void DisparityPlanner::track(const FrameSet& aligned, const SetPlan& plan) {
   const double inUse = plan.disparityPx();  // of the maps that made the set
   const cv::Rect& overlap = plan.maps->validOverlap;
-  const std::int64_t ts = aligned.frames[0]->info.timestampNs != 0
-                              ? aligned.frames[0]->info.timestampNs
-                              : aligned.firstCaptureMonoNs;
+  const std::int64_t ts = aligned.captureNs;
   // The first set made with the maps last asked for: how long they took to
   // come into use, which is how far ahead the next request predicts.
   if (swapPending_ && std::fabs(inUse - swapPendingPx_) < 1e-9) {

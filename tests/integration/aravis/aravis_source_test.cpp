@@ -217,6 +217,7 @@ TEST(AravisSource, FreeRunFramesArriveFromBothCamerasWithTheirMetadata) {
   TwoCameras rig(section(test::kAddress0, "serial: ALIGND0\nframe_rate: 10\n"),
                  section(test::kAddress1, "frame_rate: 10\nexposure_us: 5000\ngain: 2\n"));
   const std::int64_t startedRealtime = realtimeNs();
+  const std::int64_t startedMonotonic = monotonicNs();
   ASSERT_TRUE(rig.start());
   EXPECT_EQ(rig.sources[0]->name(), "aravis:127.0.0.1");
   EXPECT_EQ(rig.sources[0]->frameSize(), cv::Size(test::kFakeWidth, test::kFakeHeight));
@@ -239,9 +240,14 @@ TEST(AravisSource, FreeRunFramesArriveFromBothCamerasWithTheirMetadata) {
       EXPECT_GT(f.hostMonotonicNs, 0);
       EXPECT_GE(f.hostRealtimeNs, startedRealtime);
       EXPECT_LE(f.hostRealtimeNs, stoppedRealtime);
-      // The pairing clock: host receive time of the image, before it was popped.
+      // UTC for the files: host receive time of the image, before it was popped.
       EXPECT_GE(f.timestampNs, startedRealtime);
       EXPECT_LE(f.timestampNs, f.hostRealtimeNs + 1000);
+      // The capture clock without a trigger: the same receipt on CLOCK_MONOTONIC.
+      EXPECT_GE(f.captureNs, startedMonotonic);
+      EXPECT_LE(f.captureNs, f.hostMonotonicNs + 1000);
+      EXPECT_NEAR(static_cast<double>(f.hostRealtimeNs - f.timestampNs),
+                  static_cast<double>(f.hostMonotonicNs - f.captureNs), 1e6);
       EXPECT_GT(records[i].mean, 0.0);  // the fake camera's pattern, copied
       if (i > 0) {
         const FrameInfo& prev = records[i - 1].info;
@@ -293,6 +299,7 @@ TEST(AravisSource, ARegionIsAppliedAndKept) {
 // The pairs the real pairer makes of the frames in the order they arrived.
 struct Pairing {
   std::vector<std::array<FrameInfo, 2>> sets;
+  std::vector<std::int64_t> captureNs;  // each set's (FrameSet::captureNs)
   std::uint64_t unmatched[2] = {0, 0};
 };
 
@@ -302,6 +309,7 @@ Pairing pairInArrivalOrder(const std::vector<Record>& records, std::int64_t peri
     explicit Collect(Pairing& p) : p_(p) {}
     void onSet(const FrameSet& set) override {
       p_.sets.push_back({set.frames[0]->info, set.frames[1]->info});
+      p_.captureNs.push_back(set.captureNs);
     }
     void onUnmatched(Frame* frame) override { ++p_.unmatched[frame->info.camera]; }
 
@@ -383,6 +391,73 @@ TEST(AravisSource, SoftwareTriggerGivesBothCamerasTheSameTriggerIds) {
   ASSERT_FALSE(gaps.empty());
   std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
   EXPECT_LT(gaps[gaps.size() / 2], 50'000'000) << "median gap between the cameras";
+}
+
+// A software-triggered frame's capture time is the firing's (CLOCK_MONOTONIC,
+// taken just before the command went out), not its receipt: the fake camera
+// looks at its trigger register every 40 ms, so receipts trail the firing by
+// 0-40 ms plus the transfer, while the firings keep the group's grid and the
+// two cameras' firings of one id leave together.
+TEST(AravisSource, SoftwareTriggeredFramesCarryTheFiringTime) {
+  SKIP_WITHOUT_FAKE_CAMERAS();
+  FakeCamera cam0(test::kAddress0, "ALIGND0");
+  FakeCamera cam1(test::kAddress1, "ALIGND1");
+  ASSERT_TRUE(cam0.start());
+  ASSERT_TRUE(cam1.start());
+  constexpr std::int64_t kPeriod = 100'000'000;
+  const std::string trigger = "trigger: {mode: software, rate: 10}\n";
+  TwoCameras rig(section(test::kAddress0, trigger), section(test::kAddress1, trigger));
+  const std::int64_t startedMonotonic = monotonicNs();
+  ASSERT_TRUE(rig.start());
+  ASSERT_TRUE(
+      eventually([&] { return rig.recorder.count(0) >= 30 && rig.recorder.count(1) >= 30; }, 60s));
+  rig.stop();
+
+  auto median = [](std::vector<std::int64_t> v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  std::map<std::int64_t, std::int64_t> firedAt[2];  // trigger id -> capture time
+  for (int c = 0; c < 2; ++c) {
+    SCOPED_TRACE("camera " + std::to_string(c));
+    const auto records = rig.recorder.of(c);
+    std::vector<std::int64_t> offGrid;  // how far each step is from the ids' steps
+    std::vector<std::int64_t> delay;    // receipt (pop) minus capture time
+    for (std::size_t i = 0; i < records.size(); ++i) {
+      const FrameInfo& f = records[i].info;
+      ASSERT_GE(f.triggerId, 0);
+      firedAt[c][f.triggerId] = f.captureNs;
+      EXPECT_GE(f.captureNs, startedMonotonic);
+      EXPECT_LT(f.captureNs, f.hostMonotonicNs) << "a firing after the frame came";
+      delay.push_back(f.hostMonotonicNs - f.captureNs);
+      if (i == 0) continue;
+      const FrameInfo& prev = records[i - 1].info;
+      EXPECT_GT(f.captureNs, prev.captureNs);
+      offGrid.push_back(
+          std::abs((f.captureNs - prev.captureNs) - (f.triggerId - prev.triggerId) * kPeriod));
+    }
+    ASSERT_GE(offGrid.size(), 20u);
+    EXPECT_LT(median(offGrid), 5'000'000) << "the firings' steps are the group's period";
+    EXPECT_GT(median(delay), 0);
+  }
+  // One firing, both cameras: their capture times lie within the pairing
+  // tolerance of each other, and the set's is the reference camera's.
+  const Pairing pairing = pairInArrivalOrder(rig.recorder.all(), kPeriod);
+  ASSERT_GE(pairing.sets.size(), 20u);
+  std::vector<std::int64_t> apart;
+  for (std::size_t k = 0; k < pairing.sets.size(); ++k) {
+    const auto& set = pairing.sets[k];
+    EXPECT_EQ(set[0].triggerId, set[1].triggerId);
+    EXPECT_EQ(pairing.captureNs[k], set[0].captureNs);
+    EXPECT_EQ(set[0].captureNs, firedAt[0][set[0].triggerId]);
+    EXPECT_LE(std::abs(pairing.captureNs[k] - set[1].captureNs), kPeriod / 4)
+        << "trigger " << set[0].triggerId;
+    apart.push_back(std::abs(set[0].captureNs - set[1].captureNs));
+    if (k > 0) {
+      EXPECT_GT(pairing.captureNs[k], pairing.captureNs[k - 1]);
+    }
+  }
+  EXPECT_LT(median(apart), 5'000'000) << "the cameras' firings of one id go out together";
 }
 
 TEST(AravisSource, ALostCameraReconnectsWhileTheOtherKeepsStreaming) {

@@ -155,6 +155,8 @@ void expectWellFormedStream(const V4l2Source& source, RecordingSink& sink) {
     if (f.timestampNs - f.deviceTimestampNs != source.realtimeOffsetNs()) {
       why += " timestampNs is not the device stamp moved to CLOCK_REALTIME;";
     }
+    // No trigger: the capture time is the driver's CLOCK_MONOTONIC stamp.
+    if (f.captureNs != f.deviceTimestampNs) why += " captureNs is not the device stamp;";
     if (i > 0) {
       const FrameInfo& p = infos[i - 1];
       if (f.deviceTimestampNs <= p.deviceTimestampNs) why += " device stamp not increasing;";
@@ -496,11 +498,16 @@ TEST_F(GpioSimTest, V4l2FramesAreLabelledWithTheNearestPulse) {
   ASSERT_GE(infos.size(), 5u);
   int labelled = 0;
   for (const auto& f : infos) {
-    if (f.triggerId < 0) continue;
+    if (f.triggerId < 0) {
+      EXPECT_EQ(f.captureNs, f.deviceTimestampNs);  // vivid stamps CLOCK_MONOTONIC
+      continue;
+    }
     ++labelled;
     const TriggerEvent got = trigger.log().at(f.triggerId);
     ASSERT_EQ(got.id, f.triggerId);
     EXPECT_LE(std::abs(got.monotonicNs - f.deviceTimestampNs), kTolerance);
+    // The capture time is the edge's, not the driver's stamp.
+    EXPECT_EQ(f.captureNs, got.monotonicNs);
     // The nearest pulse now, unless that one came after the frame was handled.
     const TriggerEvent nearest = trigger.log().closest(f.deviceTimestampNs, kTolerance);
     if (nearest.id != f.triggerId) {

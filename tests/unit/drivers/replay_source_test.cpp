@@ -312,6 +312,7 @@ TEST_F(ReplayTest, UsesTimestampsCsvWhenPresent) {
   for (std::size_t i = 0; i < ts.size(); ++i) {
     EXPECT_EQ(got[i].info.timestampNs, ts[i]);
     EXPECT_EQ(got[i].info.deviceTimestampNs, ts[i]);
+    EXPECT_EQ(got[i].info.captureNs, ts[i]);  // the recording's clock
     EXPECT_EQ(got[i].info.status, FrameStatus::kOk);
     EXPECT_GT(got[i].info.hostMonotonicNs, 0);
   }
@@ -488,6 +489,9 @@ TEST_F(ReplayTest, PacedModeDeliversAtTheRequestedRate) {
   ASSERT_EQ(got.size(), 10u);
   for (std::size_t i = 1; i < got.size(); ++i) {
     EXPECT_EQ(got[i].info.timestampNs - got[i - 1].info.timestampNs, 50'000'000);
+    // The capture time is the recorded one whatever the pace: a paced replay
+    // and one as fast as possible pair and track alike.
+    EXPECT_EQ(got[i].info.captureNs, got[i].info.timestampNs);
     // Absolute deadlines: frame i is never delivered before start + i * 50 ms.
     EXPECT_GE(got[i].info.hostMonotonicNs - before, static_cast<std::int64_t>(i) * 50'000'000);
   }

@@ -14,22 +14,27 @@ constexpr std::int64_t kPeriod = 200'000'000;  // 5 FPS
 // Frames are plain objects here: pairing looks only at FrameInfo.
 struct Recorder : PairingOutput {
   std::vector<std::vector<FrameInfo>> sets;
+  std::vector<std::int64_t> setCaptureNs;  // FrameSet::captureNs of each set
   std::vector<FrameInfo> unmatched;
   void onSet(const FrameSet& set) override {
     std::vector<FrameInfo> s;
     for (int c = 0; c < set.cameras; ++c) s.push_back(set.frames[c]->info);
     sets.push_back(s);
+    setCaptureNs.push_back(set.captureNs);
   }
   void onUnmatched(Frame* f) override { unmatched.push_back(f->info); }
 };
 
 struct Feed {
   std::deque<Frame> storage;  // stable addresses
-  Frame* make(int cam, std::int64_t t, std::int64_t trigger = -1) {
+  // A frame captured at t (the capture clock); its UTC stamp for the files is
+  // t plus `utcOffset`.
+  Frame* make(int cam, std::int64_t t, std::int64_t trigger = -1, std::int64_t utcOffset = 0) {
     storage.emplace_back();
     Frame& f = storage.back();
     f.info.camera = cam;
-    f.info.timestampNs = t;
+    f.info.captureNs = t;
+    f.info.timestampNs = t + utcOffset;
     f.info.triggerId = trigger;
     return &f;
   }
@@ -48,7 +53,7 @@ void expectCoherent(const Recorder& r, int cameras, std::int64_t tolerance) {
     ASSERT_EQ(static_cast<int>(s.size()), cameras);
     for (int c = 0; c < cameras; ++c) {
       EXPECT_EQ(s[c].camera, c);
-      EXPECT_LE(std::abs(s[c].timestampNs - s[0].timestampNs), tolerance);
+      EXPECT_LE(std::abs(s[c].captureNs - s[0].captureNs), tolerance);
       EXPECT_EQ(s[c].sequence, s[0].sequence) << "frames of different instants paired";
     }
   }
@@ -73,6 +78,57 @@ TEST(FramePairer, InterleavedJitteredFramesOfThreeCamerasAllPair) {
   EXPECT_EQ(rec.sets.size(), 100u);
   EXPECT_TRUE(rec.unmatched.empty());
   expectCoherent(rec, 3, kPeriod / 4);
+}
+
+TEST(FramePairer, ASetsCaptureTimeIsTheReferencesAndWithinTheToleranceOfEachFrame) {
+  Feed feed;
+  Recorder rec;
+  FramePairer pairer(opts(3));
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<std::int64_t> jitter(-24'000'000, 24'000'000);
+  for (int i = 0; i < 200; ++i) {
+    for (int c : {2, 0, 1})
+      pairer.add(feed.make(c, 5'000'000'000 + i * kPeriod + jitter(rng)), rec);
+  }
+  ASSERT_EQ(rec.sets.size(), 200u);
+  ASSERT_EQ(rec.setCaptureNs.size(), 200u);
+  for (std::size_t k = 0; k < rec.sets.size(); ++k) {
+    SCOPED_TRACE("set " + std::to_string(k));
+    EXPECT_EQ(rec.setCaptureNs[k], rec.sets[k][0].captureNs);
+    for (const FrameInfo& f : rec.sets[k]) {
+      EXPECT_LE(std::abs(rec.setCaptureNs[k] - f.captureNs), kPeriod / 4);
+    }
+    if (k > 0) {
+      EXPECT_GT(rec.setCaptureNs[k], rec.setCaptureNs[k - 1]);
+    }
+  }
+}
+
+// Pairing is on the capture clock, never on the UTC stamps: a wall clock step
+// seen by one camera's UTC stamps (GPS time arriving mid-flight, a source that
+// took its UTC offset at start beside one that follows CLOCK_REALTIME) parts
+// nothing, and UTC stamps that agree do not pair frames captured apart.
+TEST(FramePairer, PairsByCaptureTimeNotByUtc) {
+  Feed feed;
+  Recorder rec;
+  FramePairer pairer(opts(2));
+  for (int i = 0; i < 20; ++i) {
+    const std::int64_t step = i >= 10 ? 37'000'000'000 : 0;  // camera 1's UTC jumps by 37 s
+    pairer.add(feed.make(0, i * kPeriod, -1, 1'000'000'000'000), rec);
+    pairer.add(feed.make(1, i * kPeriod + 3'000'000, -1, 1'000'000'000'000 + step), rec);
+  }
+  EXPECT_EQ(rec.sets.size(), 20u);
+  EXPECT_EQ(pairer.unmatched(0) + pairer.unmatched(1), 0u);
+  expectCoherent(rec, 2, kPeriod / 4);
+
+  Recorder apart;
+  FramePairer second(opts(2));
+  // The same UTC stamp, captures half a period apart: never one set.
+  second.add(feed.make(0, 0, -1, 500), apart);
+  second.add(feed.make(1, kPeriod / 2, -1, 500 - kPeriod / 2), apart);
+  second.flush(apart);
+  EXPECT_TRUE(apart.sets.empty());
+  EXPECT_EQ(second.unmatched(0) + second.unmatched(1), 2u);
 }
 
 TEST(FramePairer, MissingFramesAreCountedAgainstTheirCameraAndNeverMispaired) {
