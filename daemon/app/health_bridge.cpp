@@ -210,9 +210,18 @@ PipelineHealth::Derived PipelineHealth::deriveLocked(std::int64_t nowNs) {
     if (c.ended) {
       a.reasons.push_back(who + ": stream ended");
     } else if (!sourceConnected(c.sourceCounters)) {
+      // A GigE camera another controller holds (one that was killed keeps it
+      // until the camera's heartbeat timeout): why no frame comes meanwhile.
+      const std::string waiting =
+          counterOf(c.sourceCounters, "control_wait") > 0
+              ? "; waiting for the camera's control privilege, held by another controller until "
+                "the camera's heartbeat timeout (" +
+                    std::to_string(counterOf(c.sourceCounters, "heartbeat_timeout_ms")) + " ms)"
+              : std::string();
       a.reasons.push_back(
           who + ": not connected (connection lost: " +
-          std::to_string(counterOf(c.sourceCounters, "connection_lost")) + "; reconnecting)" +
+          std::to_string(counterOf(c.sourceCounters, "connection_lost")) + "; reconnecting" +
+          waiting + ")" +
           (c.lastFrameMonoNs != 0
                ? ", no frame for " + fixed(seconds(nowNs - c.lastFrameMonoNs), 1) + " s"
                : std::string()));

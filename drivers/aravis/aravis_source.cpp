@@ -22,6 +22,18 @@ constexpr guint64 kPopTimeoutUs = 100'000;  // how often the capture thread look
 constexpr auto kStatsInterval = std::chrono::seconds(1);
 constexpr auto kStopDrain = std::chrono::milliseconds(500);  // frames of triggers already sent
 
+// The GigE Vision bootstrap register "Heartbeat Timeout" (ms; Aravis names
+// it ARV_GVBS_HEARTBEAT_TIMEOUT_OFFSET in a private header). Reading it needs
+// no control privilege and, unlike a read of the control channel privilege
+// register, does not count as the controller's heartbeat on the fake camera.
+constexpr guint64 kGevHeartbeatTimeoutRegister = 0x0938;
+constexpr std::uint32_t kDefaultHeartbeatTimeoutMs = 3000;  // when it cannot be read
+// Waiting for the control privilege: how often to ask, and how long past the
+// camera's heartbeat timeout (counted from the first refusal) before another
+// application is taken to hold it for good.
+constexpr auto kControlRetry = std::chrono::milliseconds(200);
+constexpr auto kControlWaitMargin = std::chrono::milliseconds(2000);
+
 // The Aravis stream statistics kept, in StatIndex order, by their info names.
 constexpr const char* kStatInfoNames[] = {
     "n_completed_buffers", "n_failures",        "n_underruns",
@@ -172,6 +184,10 @@ Result<std::unique_ptr<AravisSource::Session>> AravisSource::connect() {
   auto session = std::make_unique<Session>();
   session->camera = camera;
   session->infoIds.fill(-1);
+  if (Status status = takeControl(*session); !status) {
+    closeSession(std::move(session), false);
+    return status;
+  }
   if (Status status = configure(*session); !status) {
     closeSession(std::move(session), true);
     return status;
@@ -183,12 +199,67 @@ Result<std::unique_ptr<AravisSource::Session>> AravisSource::connect() {
   return session;
 }
 
+Status AravisSource::takeControl(Session& session) {
+  ArvDevice* device = arv_camera_get_device(session.camera);
+  if (!ARV_IS_GV_DEVICE(device) || arv_gv_device_is_controller(ARV_GV_DEVICE(device))) {
+    return Status::ok();
+  }
+  // arv_camera_new() asked for the privilege and was refused (its writes go
+  // unanswered): another application controls the camera. A process that was
+  // killed (a watchdog restart, a crash) keeps it until the camera misses its
+  // heartbeat for the heartbeat timeout; so wait that out, then some more.
+  GError* error = nullptr;
+  guint32 timeoutMs = 0;
+  if (!arv_device_read_register(device, kGevHeartbeatTimeoutRegister, &timeoutMs, &error) ||
+      timeoutMs == 0) {
+    g_clear_error(&error);
+    timeoutMs = kDefaultHeartbeatTimeoutMs;
+  }
+  heartbeatTimeoutMs_.store(timeoutMs, std::memory_order_relaxed);
+  controlWaits_.fetch_add(1, std::memory_order_relaxed);
+  waitingForControl_.store(true, std::memory_order_release);
+  spdlog::warn(
+      "{}: the camera's control privilege is held by another application (a process that was "
+      "killed keeps it until the camera's heartbeat timeout, {} ms); waiting for it",
+      name_, timeoutMs);
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto limit = std::chrono::milliseconds(timeoutMs) + kControlWaitMargin;
+  bool taken = false;
+  while (!stopRequested_.load(std::memory_order_acquire)) {
+    {
+      std::unique_lock lock(waitMutex_);
+      waitCv_.wait_for(lock, kControlRetry,
+                       [this] { return stopRequested_.load(std::memory_order_acquire); });
+    }
+    taken = arv_gv_device_take_control(ARV_GV_DEVICE(device), nullptr) != FALSE;
+    if (taken || std::chrono::steady_clock::now() - t0 > limit) break;
+  }
+  waitingForControl_.store(false, std::memory_order_release);
+  const auto waitedMs =
+      std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0)
+          .count();
+  if (!taken) {
+    return Status::error(name_ + ": another application holds the camera's control privilege (" +
+                         std::to_string(waitedMs) + " ms waited, heartbeat timeout " +
+                         std::to_string(timeoutMs) + " ms)");
+  }
+  spdlog::info("{}: control privilege taken after waiting {} ms", name_, waitedMs);
+  return Status::ok();
+}
+
 Status AravisSource::configure(Session& session) {
   ArvCamera* camera = session.camera;
   GError* error = nullptr;
   auto fail = [&](const std::string& what) {
     return Status::error(name_ + ": " + what + ": " + takeMessage(error));
   };
+
+  // An acquisition a previous controller left running (a killed process) is
+  // stopped first: a camera may go on streaming to that controller's port
+  // (the fake camera does, until acquisition stops), and many lock their
+  // image format while acquiring. A camera that is not acquiring ignores it.
+  arv_camera_stop_acquisition(camera, &error);
+  g_clear_error(&error);
 
   if (!options_.serial.empty() && (!options_.address.empty() || !options_.deviceId.empty())) {
     const char* serial = arv_camera_get_device_serial_number(camera, &error);
@@ -751,6 +822,9 @@ SourceCounters AravisSource::counters() const {
       {"connection_lost", get(connectionLost_)},
       {"reconnects", get(reconnects_)},
       {"reconnect_attempts", get(reconnectAttempts_)},
+      {"control_wait", waitingForControl_.load(std::memory_order_acquire) ? 1u : 0u},
+      {"control_waits", get(controlWaits_)},
+      {"heartbeat_timeout_ms", heartbeatTimeoutMs_.load(std::memory_order_relaxed)},
       {"clock_jumps", get(clockJumps_)},
       {"clock_jumps_backward", get(clockJumpsBackward_)},
       {"last_clock_jump_abs_ms", get(lastClockJumpAbsMs_)},

@@ -116,6 +116,16 @@ struct AravisOptions {
 // configuration (same region and pixel format, so pool frames still fit).
 // Frames resume when it answers; other cameras of the rig are not affected.
 //
+// Control privilege (GigE Vision): every connection takes the camera's
+// control channel. A controller that vanished without releasing it (a process
+// killed by the watchdog, a crash) keeps it until the camera misses its
+// heartbeat for the camera's heartbeat timeout (bootstrap register 0x0938,
+// 3 s by default); connect() waits that out plus kControlWaitMargin, asking
+// again every kControlRetry (counters control_wait, control_waits,
+// heartbeat_timeout_ms; health names the wait), and then stops any
+// acquisition the old controller left running, so that the camera streams to
+// this process's port instead of the dead one's.
+//
 // Stopping (software trigger): the source leaves the group, which stops the
 // rig's firing, then waits (at most kStopDrain) for the frames of the firings
 // already sent, so that every camera of the rig ends on the same trigger id.
@@ -144,10 +154,11 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   // drop_missing_packets, drop_timeout, drop_size_mismatch, drop_aborted,
   // drop_wrong_packet_id, drop_other_status, frame_id_gaps, frame_id_resets,
   // trigger_unmatched, trigger_skipped, trigger_reanchors, triggers_sent, trigger_failures,
-  // connected, connection_lost, reconnects, reconnect_attempts, and the Aravis stream statistics
-  // summed over connections: stream_completed_buffers, stream_failures, stream_underruns,
-  // stream_timeouts, stream_missing_frames, stream_received_packets, stream_missing_packets,
-  // stream_resend_requests, stream_resent_packets.
+  // connected, connection_lost, reconnects, reconnect_attempts, control_wait (1 while waiting
+  // for the control privilege), control_waits, heartbeat_timeout_ms, and the Aravis stream
+  // statistics summed over connections: stream_completed_buffers, stream_failures,
+  // stream_underruns, stream_timeouts, stream_missing_frames, stream_received_packets,
+  // stream_missing_packets, stream_resend_requests, stream_resent_packets.
   SourceCounters counters() const override;
 
   // Whether the camera answers and streams (false while lost/reconnecting).
@@ -172,7 +183,10 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   static constexpr std::size_t kTriggerRing = 256;  // firings in flight per camera
 
   Status validateOptions() const;
-  Result<std::unique_ptr<Session>> connect();  // open + configure, no stream
+  Result<std::unique_ptr<Session>> connect();  // open + control + configure, no stream
+  // GigE: waits (bounded by the camera's heartbeat timeout) for the control
+  // privilege another controller holds; a no-op where it is ours.
+  Status takeControl(Session& session);
   Status configure(Session& session);
   Status startStreaming(Session& session);  // buffers, stream, acquisition, arm
   void closeSession(std::unique_ptr<Session> session, bool deviceAlive);
@@ -256,6 +270,9 @@ class AravisSource final : public FrameSource, public SoftwareTriggerTarget {
   std::atomic<std::uint64_t> connectionLost_{0};
   std::atomic<std::uint64_t> reconnects_{0};
   std::atomic<std::uint64_t> reconnectAttempts_{0};
+  std::atomic<bool> waitingForControl_{false};
+  std::atomic<std::uint64_t> controlWaits_{0};
+  std::atomic<std::uint64_t> heartbeatTimeoutMs_{0};  // read when a wait began
   std::atomic<std::uint64_t> clockJumps_{0};
   std::atomic<std::uint64_t> clockJumpsBackward_{0};
   std::atomic<std::uint64_t> lastClockJumpAbsMs_{0};

@@ -5,17 +5,23 @@
 // (issue "Reliability", camera faults): a camera that stops answering without
 // disconnecting (SIGSTOP, then SIGCONT), and one that delivers incomplete
 // frames (--gvsp-lost-ratio). The health socket is read as alignctl reads it.
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <signal.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <sys/un.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
+#include <thread>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -57,6 +63,56 @@ json healthStatus(const fs::path& socketPath) {
   ::close(fd);
   if (line.find('\n') == std::string::npos) return nullptr;
   return json::parse(line, nullptr, /*allow_exceptions=*/false);
+}
+
+// One GVCP READREG_CMD (GigE Vision 2.0, 16.7.1: key 0x42, flag "ack
+// required", command 0x0080, length 4, request id; the ack carries command
+// 0x0081 and the value) to the camera's control port, from a socket of the
+// test's own; -1 when it does not answer within a second. A read does not
+// touch the camera's control privilege.
+std::int64_t readBootstrapRegister(const char* address, std::uint32_t reg) {
+  const int fd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  if (fd < 0) return -1;
+  sockaddr_in camera{};
+  camera.sin_family = AF_INET;
+  camera.sin_port = htons(3956);
+  inet_pton(AF_INET, address, &camera.sin_addr);
+  const timeval wait{1, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &wait, sizeof wait);
+  const std::uint8_t cmd[12] = {0x42,
+                                0x01,
+                                0x00,
+                                0x80,
+                                0x00,
+                                0x04,
+                                0x12,
+                                0x34,
+                                static_cast<std::uint8_t>(reg >> 24),
+                                static_cast<std::uint8_t>(reg >> 16),
+                                static_cast<std::uint8_t>(reg >> 8),
+                                static_cast<std::uint8_t>(reg)};
+  std::int64_t value = -1;
+  std::uint8_t ack[64];
+  if (sendto(fd, cmd, sizeof cmd, 0, reinterpret_cast<sockaddr*>(&camera), sizeof camera) ==
+          static_cast<ssize_t>(sizeof cmd) &&
+      recv(fd, ack, sizeof ack, 0) >= 12 && ack[2] == 0x00 && ack[3] == 0x81 && ack[6] == 0x12 &&
+      ack[7] == 0x34) {
+    value = (std::int64_t{ack[8]} << 24) | (std::int64_t{ack[9]} << 16) |
+            (std::int64_t{ack[10]} << 8) | std::int64_t{ack[11]};
+  }
+  ::close(fd);
+  return value;
+}
+
+// Frame sets in the index of the session under `out` (0 while there is none).
+std::size_t rowsUnder(const fs::path& out) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(out, ec)) {
+    if (!e.is_directory() || !fs::exists(e.path() / "index.csv")) continue;
+    auto r = readIndex(e.path() / "index.csv");
+    return r ? r->size() : 0;
+  }
+  return 0;
 }
 
 bool anyReasonHas(const json& status, const std::string& text) {
@@ -176,6 +232,80 @@ TEST_F(ShippedFakeGigeConfig, ACameraThatStopsAnsweringIsReportedAndPairsResumeW
   checkIndex(kPeriodNs);
   // Camera 0's frames of the silent time found no partner, and were counted.
   EXPECT_GT(summaryCount(0, "unmatched"), 0u) << alignd_.out();
+}
+
+// A watchdog restart or a crash: alignd is killed while it streams (SIGKILL;
+// SIGABRT, as systemd's watchdog sends) and a new one starts on the cameras,
+// which kept running: at once, and after the heartbeat timeout (systemd's
+// RestartSec, or a slow start). The dead process holds each camera's control
+// privilege until the camera misses its heartbeat for the heartbeat timeout
+// (bootstrap register 0x0938, read here from the camera), and its acquisition
+// runs on towards the dead process's port. The new alignd must wait for the
+// privilege, take it, restart the stream to itself and write sets within the
+// heartbeat timeout plus kStartMargin. Before the fix it exited at start
+// ("Controller privilege required for streaming control") when started at
+// once, and got no frame at all when started after the timeout.
+TEST_F(ShippedFakeGigeConfig, AKilledAligndIsFollowedByOneThatGetsFramesWithinTheHeartbeatTimeout) {
+  FakeCamera cam0(test::kAddress0, "ALIGND0");
+  FakeCamera cam1(test::kAddress1, "ALIGND1");
+  ASSERT_TRUE(cam0.start());
+  ASSERT_TRUE(cam1.start());
+  const std::int64_t heartbeat0 = readBootstrapRegister(test::kAddress0, 0x0938);
+  const std::int64_t heartbeat1 = readBootstrapRegister(test::kAddress1, 0x0938);
+  ASSERT_GT(heartbeat0, 0) << "camera 0 did not answer a read of its heartbeat timeout";
+  ASSERT_GT(heartbeat1, 0) << "camera 1 did not answer a read of its heartbeat timeout";
+  const auto heartbeat = std::chrono::milliseconds(std::max(heartbeat0, heartbeat1));
+  // From the kill (or the later start) to three sets written, beyond the
+  // heartbeat timeout: one more request for the privilege, alignd's start,
+  // the stream set up again, three firings at 5 Hz paired and written.
+  // Measured in 8 runs at a load average of 8-12: started at once, 3605-4396
+  // ms from the kill (at most 1.4 s beyond the 3 s timeout); started 4 s
+  // after, 4845-5427 ms. The margin is 4x the most seen beyond the timeout.
+  constexpr auto kStartMargin = std::chrono::seconds(6);
+
+  ASSERT_TRUE(startAlignd());
+  ASSERT_TRUE(eventually([&] { return rows() >= 5 || !alignd_.running(); }, 90s)) << alignd_.err();
+  ASSERT_TRUE(alignd_.running()) << alignd_.err();
+  struct Round {
+    int signal;
+    std::chrono::milliseconds startAfter;
+  };
+  const Round rounds[] = {{SIGKILL, 0ms}, {SIGABRT, 0ms}, {SIGABRT, heartbeat + 1s}};
+  test::Process successors[std::size(rounds)];
+  test::Process* previous = &alignd_;
+  for (std::size_t r = 0; r < std::size(rounds); ++r) {
+    const Round& round = rounds[r];
+    const std::string what = std::string(strsignal(round.signal)) + ", next alignd started " +
+                             std::to_string(round.startAfter.count()) + " ms after";
+    SCOPED_TRACE(what);
+    previous->signal(round.signal);
+    ASSERT_EQ(previous->wait(10s), 128 + round.signal);
+    const auto killed = std::chrono::steady_clock::now();
+    std::this_thread::sleep_for(round.startAfter);
+    const fs::path out = dir_ / ("out-" + std::to_string(r));
+    const fs::path logs = dir_ / ("logs-" + std::to_string(r));
+    fs::create_directories(out);
+    fs::create_directories(logs);
+    test::Process& next = successors[r];
+    ASSERT_TRUE(next.start({test::alignd(), "--config", (dir_ / "fake-gige.yaml").string(), "--out",
+                            out.string(), "--socket", socket().string()},
+                           logs));
+    const bool written =
+        eventually([&] { return rowsUnder(out) >= 3 || !next.running(); }, 60s) && next.running();
+    const auto took = std::chrono::duration_cast<std::chrono::milliseconds>(
+        std::chrono::steady_clock::now() - killed);
+    const auto bound = std::max(heartbeat, round.startAfter) + kStartMargin;
+    const bool waited =
+        next.err().find("control privilege taken after waiting") != std::string::npos;
+    std::printf("%s: 3 sets written %lld ms after the kill (bound %lld ms)%s\n", what.c_str(),
+                static_cast<long long>(took.count()), static_cast<long long>(bound.count()),
+                waited ? "; it waited for the control privilege" : "");
+    ASSERT_TRUE(written) << rowsUnder(out) << " sets; " << next.err();
+    EXPECT_LE(took, bound) << next.err();
+    previous = &next;
+  }
+  previous->signal(SIGINT);
+  EXPECT_EQ(previous->wait(60s), 0) << previous->err();
 }
 
 // 5 of every 1000 GVSP packets of camera 1 are never sent (about 190 packets a
