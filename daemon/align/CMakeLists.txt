@@ -1,6 +1,7 @@
 # Alignment: calibration I/O, rectification, fused maps. Knows nothing of cameras.
 add_library(alignd_align STATIC
   calibration.cpp
+  disparity_derivative.cpp
   fused_map.cpp
   reference_geometry.cpp
   rig_aligner.cpp)

@@ -110,13 +110,21 @@ Status FusedRectifyMap::useRemapper(std::string_view name, int pixelType) {
     return Status::ok();
   }
   if (xy_.empty()) return Status::error("remapper: the map is empty");
-  auto made = makeRemapper(name, {xy_, fraction_, sourceSize_, pixelType});
+  auto made = makeRemapper(name, {xy_, fraction_, sourceSize_, pixelType, dSrcDd_});
   if (!made) return made.status();
   remapper_ = std::move(made.value());
   return Status::ok();
 }
 
-bool FusedRectifyMap::apply(const cv::Mat& src, cv::Mat& dst) const {
+Status FusedRectifyMap::setDisparityDerivative(cv::Mat dSrcDd) {
+  if (passthrough_ || xy_.empty()) return Status::error("disparity derivative: the map is empty");
+  if (Status s = validateDisparityDerivative(dSrcDd, xy_.size()); !s) return s;
+  dSrcDd_ = std::move(dSrcDd);
+  remapper_.reset();  // made again by useRemapper() with the derivative
+  return Status::ok();
+}
+
+bool FusedRectifyMap::apply(const cv::Mat& src, cv::Mat& dst, const DisparityOffset& offset) const {
   // One comparison per frame; cv::remap would silently reallocate a dst of the
   // wrong size or type, which the frame pool must never see.
   const bool fits = !empty() && src.size() == sourceSize_ && dst.size() == outputSize() &&
@@ -127,8 +135,13 @@ bool FusedRectifyMap::apply(const cv::Mat& src, cv::Mat& dst) const {
     src.copyTo(dst);  // same size and type: copies into dst's buffer, never reallocates
     return true;
   }
-  if (remapper_) return remapper_->remap(src, dst).isOk();  // checks type, never throws
+  const bool shifted = !offset.isZero() && !dSrcDd_.empty();
+  if (remapper_) return remapper_->remap(src, dst, offset).isOk();  // checks type, never throws
   try {
+    if (shifted) {
+      remapOpenCvWithOffset(src, dst, xy_, fraction_, dSrcDd_, offset);
+      return true;
+    }
     cv::remap(src, dst, xy_, fraction_, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar());
   } catch (const cv::Exception&) {
     return false;  // unsupported pixel type; keeps exceptions off the frame path

@@ -7,6 +7,7 @@
 
 #include "daemon/align/calibration.h"
 #include "daemon/core/status.h"
+#include "daemon/remap/remap_offset.h"
 #include "daemon/remap/remapper.h"
 
 namespace alignd {
@@ -50,7 +51,20 @@ class FusedRectifyMap {
   // type and must not be src. dst is never (re)allocated: a mismatch is a
   // programming error, asserted in debug builds; release builds leave dst
   // untouched and return false. No exceptions, no allocation.
-  bool apply(const cv::Mat& src, cv::Mat& dst) const;
+  bool apply(const cv::Mat& src, cv::Mat& dst) const { return apply(src, dst, {}); }
+  // The same with the map shifted by a disparity offset Δ (remap_offset.h):
+  // as if the map had been built for its disparity + Δ, to the accuracy of
+  // the derivative (RigAligner::buildMaps measures how far that holds). A
+  // zero offset, or a map without a derivative (one that does not move with
+  // the disparity, e.g. the reference camera's), is apply() above, bit for
+  // bit. No allocation; the fast and the cv::remap paths give the same result.
+  bool apply(const cv::Mat& src, cv::Mat& dst, const DisparityOffset& offset) const;
+
+  // ∂src/∂d per offset block (CV_32FC2, remap_offset.h), kept for apply()
+  // with an offset. Set by the map's builder, before useRemapper(). Fails if
+  // the size does not fit the map.
+  Status setDisparityDerivative(cv::Mat dSrcDd);
+  const cv::Mat& disparityDerivative() const { return dSrcDd_; }
 
   const cv::Mat& xy() const { return xy_; }              // CV_16SC2 integer source coordinates
   const cv::Mat& fraction() const { return fraction_; }  // CV_16UC1 interpolation table index
@@ -74,6 +88,7 @@ class FusedRectifyMap {
  private:
   cv::Mat xy_;
   cv::Mat fraction_;
+  cv::Mat dSrcDd_;  // empty: the map does not move with the disparity
   cv::Size sourceSize_;
   cv::Rect valid_;
   bool passthrough_ = false;

@@ -185,6 +185,40 @@ bool ReferenceGeometry::sourcePosition(int camera, cv::Point2d output, double di
   return true;
 }
 
+SourceProbe ReferenceGeometry::sourceProbe(int camera) const {
+  return [this, camera](const std::vector<cv::Point2d>& points) -> SourcePositions {
+    if (camera < 0 || camera >= cameraCount()) return {};
+    std::vector<cv::Point2d> rays;
+    const CameraIntrinsics& c0 = calibration_.cameras[0];
+    if (passthrough_) {
+      cv::undistortPoints(points, rays, cv::Mat(c0.K), c0.D, cv::noArray(), cv::noArray(),
+                          kUndistortCriteria);
+    } else {
+      const cv::Matx33d kInv = c0.K.inv();
+      rays.reserve(points.size());
+      for (const cv::Point2d& p : points) {
+        const cv::Vec3d r = kInv * cv::Vec3d(p.x, p.y, 1.0);
+        rays.emplace_back(r[0] / r[2], r[1] / r[2]);
+      }
+    }
+    return [this, camera, rays = std::move(rays)](double d, std::vector<cv::Point2d>& out) {
+      if (camera == 0 && passthrough_) return false;  // does not move with d
+      const cv::Matx33d m = planeHomography(camera, d);
+      std::vector<cv::Point3d> q;
+      q.reserve(rays.size());
+      for (const cv::Point2d& r : rays) {
+        const cv::Vec3d y = m * cv::Vec3d(r.x, r.y, 1.0);
+        if (y[2] <= 1e-12 || (d > 0.0 && normal_.dot(cv::Vec3d(r.x, r.y, 1.0)) <= 0.0)) {
+          return false;
+        }
+        q.emplace_back(y[0], y[1], y[2]);
+      }
+      projectThroughLens(q, calibration_.cameras[static_cast<std::size_t>(camera)], &out);
+      return true;
+    };
+  };
+}
+
 std::vector<cv::Point2d> ReferenceGeometry::projectToOutput(
     const std::vector<cv::Point3d>& points) const {
   const CameraIntrinsics& c0 = calibration_.cameras[0];

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/align/calibration.h"
+#include "daemon/align/disparity_derivative.h"
 #include "daemon/align/rig_aligner.h"
 #include "daemon/core/status.h"
 
@@ -78,6 +79,9 @@ class ReferenceGeometry {
   // pixel `output`, at disparity d (double precision; the maps hold the same
   // to 1/32 px). False if the ground lies behind either camera.
   bool sourcePosition(int camera, cv::Point2d output, double disparityPx, cv::Point2d* out) const;
+  // The same for a list of output points at any disparity (the rays found
+  // once): RigAligner::sourceProbe in this mode.
+  SourceProbe sourceProbe(int camera) const;
   // Output pixels of points given in camera 0's frame (through the reference
   // lens when passthrough, else through K_0).
   std::vector<cv::Point2d> projectToOutput(const std::vector<cv::Point3d>& points) const;

@@ -1,5 +1,6 @@
 #include "daemon/align/rig_aligner.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <opencv2/calib3d.hpp>
@@ -79,19 +80,74 @@ cv::Vec2d RigAligner::alignedShiftPerPixel(int i) const {
   return reference_ ? reference_->shiftPerPixel(i) : shiftPerPixel_[static_cast<std::size_t>(i)];
 }
 
-std::unique_ptr<MapSet> RigAligner::buildMaps(double disparityPx) const {
+bool RigAligner::movesWithDisparity(int i) const {
+  if (i <= 0 || i >= cameraCount()) return false;
+  const auto k = static_cast<std::size_t>(i);
+  return shiftPerPixel_[k] != cv::Vec2d(0.0, 0.0) || focalPerPixel_[k] != 0.0;
+}
+
+cv::Matx33d RigAligner::shiftedCamera(int i, double disparityPx) const {
+  const auto k = static_cast<std::size_t>(i);
+  cv::Matx33d cam = newCameras_[k];
+  cam(0, 2) += disparityPx * shiftPerPixel_[k][0];
+  cam(1, 2) += disparityPx * shiftPerPixel_[k][1];
+  cam(0, 0) += disparityPx * focalPerPixel_[k];
+  cam(1, 1) += disparityPx * focalPerPixel_[k];
+  return cam;
+}
+
+SourceProbe RigAligner::sourceProbe(int i) const {
+  if (reference_) return reference_->sourceProbe(i);
+  return [this, i](const std::vector<cv::Point2d>& points) -> SourcePositions {
+    return [this, i, points](double d, std::vector<cv::Point2d>& out) {
+      // As cv::initUndistortRectifyMap: the ray (cam(d)·R)⁻¹·(u, v, 1)
+      // through the camera's lens.
+      const cv::Matx33d inv =
+          (shiftedCamera(i, d) * rectRotations_[static_cast<std::size_t>(i)]).inv(cv::DECOMP_LU);
+      std::vector<cv::Point3d> rays;
+      rays.reserve(points.size());
+      for (const cv::Point2d& p : points) {
+        const cv::Vec3d r = inv * cv::Vec3d(p.x, p.y, 1.0);
+        rays.emplace_back(r[0], r[1], r[2]);
+      }
+      const CameraIntrinsics& lens = calibration_.cameras[static_cast<std::size_t>(i)];
+      static const cv::Vec3d kZero(0.0, 0.0, 0.0);
+      try {
+        cv::projectPoints(rays, kZero, kZero, cv::Mat(lens.K), lens.D, out);
+      } catch (const cv::Exception&) {
+        return false;
+      }
+      return true;
+    };
+  };
+}
+
+std::unique_ptr<MapSet> RigAligner::buildMaps(double disparityPx, bool withDerivative) const {
   if (!std::isfinite(disparityPx) || rectRotations_.empty()) return nullptr;
-  if (reference_) return reference_->buildMaps(disparityPx);
+  std::unique_ptr<MapSet> set =
+      reference_ ? reference_->buildMaps(disparityPx) : buildRectifiedMaps(disparityPx);
+  if (!set || !withDerivative) return set;
+  set->offsetRangePx = kMaxOffsetRangePx;
+  for (int i = 0; i < cameraCount(); ++i) {
+    if (!movesWithDisparity(i)) continue;
+    DisparityDerivative d = measureDisparityDerivative(outputSize_, disparityPx, sourceProbe(i));
+    if (d.dSrcDd.empty() ||
+        !set->maps[static_cast<std::size_t>(i)].setDisparityDerivative(std::move(d.dSrcDd))) {
+      set->offsetRangePx = 0.0;  // no offset: the maps are used as built
+      return set;
+    }
+    set->offsetRangePx = std::min(set->offsetRangePx, d.rangePx);
+  }
+  return set;
+}
+
+std::unique_ptr<MapSet> RigAligner::buildRectifiedMaps(double disparityPx) const {
   auto set = std::make_unique<MapSet>();
   set->disparityPx = disparityPx;
   set->maps.reserve(rectRotations_.size());
   set->validOverlap = cv::Rect(cv::Point(0, 0), outputSize_);
   for (int i = 0; i < cameraCount(); ++i) {
-    cv::Matx33d cam = newCameras_[i];
-    cam(0, 2) += disparityPx * shiftPerPixel_[i][0];
-    cam(1, 2) += disparityPx * shiftPerPixel_[i][1];
-    cam(0, 0) += disparityPx * focalPerPixel_[i];
-    cam(1, 1) += disparityPx * focalPerPixel_[i];
+    const cv::Matx33d cam = shiftedCamera(i, disparityPx);
     FusedRectifyMap map = FusedRectifyMap::build(calibration_.cameras[i], rectRotations_[i], cam,
                                                  outputSize_, calibration_.imageSize);
     if (map.empty()) return nullptr;

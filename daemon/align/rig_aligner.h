@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/align/calibration.h"
+#include "daemon/align/disparity_derivative.h"
 #include "daemon/align/fused_map.h"
 #include "daemon/core/shared_ref.h"
 #include "daemon/core/status.h"
@@ -15,10 +16,19 @@ namespace alignd {
 // The maps that align one frame set at one disparity: one FusedRectifyMap per
 // camera (camera 0 the reference) and the rectangle where all cameras overlap
 // with valid pixels. A Retired object: frame sets share it (SetPlan::maps).
+//
+// Every map that moves with the disparity carries its derivative, so a set
+// can be aligned at disparityPx + Δ with the same maps (SetPlan::offsetPx,
+// FusedRectifyMap::apply with an offset); offsetRangePx is how far that holds.
 struct MapSet final : Retired {
   double disparityPx = 0.0;
   std::vector<FusedRectifyMap> maps;
   cv::Rect validOverlap;
+  // The largest |Δ| for which every camera's map with offset Δ stays within
+  // kOffsetTolerancePx (0.01 px) of its map built at disparityPx + Δ,
+  // measured when the maps were built (DisparityDerivative::rangePx, the
+  // least over the cameras). 0: no offset (maps built without derivatives).
+  double offsetRangePx = 0.0;
 };
 
 class ReferenceGeometry;
@@ -63,10 +73,17 @@ class RigAligner {
                                    const RectifyOptions& options = {});
 
   // Builds all cameras' maps for the given disparity (a few tens of ms), in
-  // the geometry of mode().
+  // the geometry of mode(), each with its derivative with respect to the
+  // disparity (withDerivative; measureDisparityDerivative) so that an offset
+  // can be applied per set.
   // nullptr if disparityPx is not finite (or OpenCV fails, which a validated
   // calibration does not make it do).
-  std::unique_ptr<MapSet> buildMaps(double disparityPx) const;
+  std::unique_ptr<MapSet> buildMaps(double disparityPx, bool withDerivative = true) const;
+  // Whether camera i's map changes with the disparity (the reference's does not).
+  bool movesWithDisparity(int i) const;
+  // Where camera i's source shows output points, as a function of the
+  // disparity, in the geometry of mode() (what the maps hold).
+  SourceProbe sourceProbe(int i) const;
 
   // d = f·B/Z: disparity of flat ground at `altitudeM` (same unit as T) below
   // the rig, along the rectified optical axis. Caller passes Z > 0 (d > 0).
@@ -101,6 +118,9 @@ class RigAligner {
   double focalPerPixel(int i) const { return focalPerPixel_[i]; }
 
  private:
+  cv::Matx33d shiftedCamera(int i, double disparityPx) const;  // new camera i at d
+  std::unique_ptr<MapSet> buildRectifiedMaps(double disparityPx) const;
+
   RigCalibration calibration_;
   cv::Size outputSize_;
   double focalPx_ = 0.0;

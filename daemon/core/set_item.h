@@ -18,8 +18,10 @@ struct SetPlan {
   // a frame-path thread.
   SharedRef<const MapSet> maps;
   double mapsDisparityPx = 0.0;  // the disparity the maps were built for
-  // Applied on top of the maps, along the rectified rows: a constant for now
-  // (0: the maps are used as they are), later a per-pixel field.
+  // Applied on top of the maps by the remap kernel (the maps' derivative with
+  // respect to the disparity, daemon/remap/remap_offset.h): a constant for now
+  // (0: the maps are used as they are, bit for bit), a plane and a per-pixel
+  // field later. Within maps->offsetRangePx of the maps' disparity.
   double offsetPx = 0.0;
   DisparitySource source = DisparitySource::kFixed;  // where the disparity came from
 

@@ -272,7 +272,7 @@ void Pipeline::alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out) {
   const MapSet& maps = *item.plan.maps;
   const std::int64_t t0 = monotonicNs();
   for (int c = 0; c < raw.cameras; ++c) {
-    maps.maps[c].apply(raw.frames[c]->image, out[c]->image);
+    maps.maps[c].apply(raw.frames[c]->image, out[c]->image, {item.plan.offsetPx, 0.0, 0.0});
     out[c]->info = raw.frames[c]->info;
   }
   const std::int64_t t1 = monotonicNs();

@@ -8,6 +8,7 @@ add_library(alignd_remap STATIC
   opencv_remapper.cpp
   fast_remapper.cpp
   remap_plan.cpp
+  remap_offset.cpp
   remap_kernel.cpp)
 add_library(alignd::remap ALIAS alignd_remap)
 target_include_directories(alignd_remap PUBLIC ${PROJECT_SOURCE_DIR})

@@ -32,7 +32,8 @@ class FastRemapper final : public Remapper {
   // spec must be valid (validateRemapSpec); the factory checks it.
   explicit FastRemapper(const RemapSpec& spec);
 
-  Status remap(const cv::Mat& src, cv::Mat& dst) const override;
+  using Remapper::remap;
+  Status remap(const cv::Mat& src, cv::Mat& dst, const DisparityOffset& offset) const override;
   std::string_view name() const override { return kFastRemapperName; }
   cv::Size outputSize() const override { return plan_.outputSize; }
   cv::Size sourceSize() const override { return plan_.sourceSize; }

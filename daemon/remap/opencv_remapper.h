@@ -18,7 +18,8 @@ class OpenCvRemapper final : public Remapper {
   // spec must be valid (validateRemapSpec); the factory checks it.
   explicit OpenCvRemapper(const RemapSpec& spec);
 
-  Status remap(const cv::Mat& src, cv::Mat& dst) const override;
+  using Remapper::remap;
+  Status remap(const cv::Mat& src, cv::Mat& dst, const DisparityOffset& offset) const override;
   std::string_view name() const override { return kOpenCvRemapperName; }
   cv::Size outputSize() const override { return xy_.size(); }
   cv::Size sourceSize() const override { return sourceSize_; }
@@ -27,6 +28,7 @@ class OpenCvRemapper final : public Remapper {
  private:
   cv::Mat xy_;
   cv::Mat fraction_;
+  cv::Mat dSrcDd_;
   cv::Size sourceSize_;
   int sourceType_;
 };

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 
 #undef HWY_TARGET_INCLUDE
@@ -44,8 +45,14 @@ alignas(64) constexpr std::uint64_t kWindowPerm[8] = {0, 1, 1, 2, 2, 3, 3, 4};
 using D8 = hn::CappedTag<std::uint8_t, RemapPlan::kMaxReadBytes>;
 
 // One chunk of an 8-bit image: 16-bit lanes, 8 output pixels per block.
+// kOffset: every pixel's fraction moves by (fxo, fyo) 1/32 px (the window
+// already moved by the whole pixels), carrying into its window column and
+// source row; the caller checked that no carry leaves the window (see
+// RemapPlan::OffsetLimits).
+template <bool kOffset>
 HWY_INLINE void fastChunk8(const std::uint8_t* win, std::size_t step, bool threeRows,
-                           const std::uint16_t* codes, std::uint8_t* out) {
+                           const std::uint16_t* codes, std::uint8_t* out, int fxo = 0,
+                           int fyo = 0) {
   const D8 d8;
   const hn::Repartition<std::uint16_t, D8> du;
   const hn::Repartition<std::int16_t, D8> di;
@@ -61,11 +68,20 @@ HWY_INLINE void fastChunk8(const std::uint8_t* win, std::size_t step, bool three
     const std::uint8_t* p = win + v * blocksPerVec * RemapPlan::kBlockStrideBytes;
     const auto c = hn::LoadU(du, codes + v * lanes);
     const auto ci = hn::BitCast(di, c);
-    const auto fx = hn::And(ci, k31);
-    const auto fy = hn::And(hn::ShiftRight<5>(ci), k31);
+    auto fx = hn::And(ci, k31);
+    auto fy = hn::And(hn::ShiftRight<5>(ci), k31);
     // Shuffle index per 16-bit lane: low byte = window column (or 0x80 for a
     // zero pixel), high byte 0x80 so the lane's upper byte reads as 0.
-    const auto lx = hn::And(hn::ShiftRight<RemapPlan::kLxShift>(c), hn::Set(du, 15));
+    auto lx = hn::And(hn::ShiftRight<RemapPlan::kLxShift>(c), hn::Set(du, 15));
+    [[maybe_unused]] auto downBit = hn::And(hn::ShiftRight<10>(c), hn::Set(du, 1));
+    if constexpr (kOffset) {
+      const auto sx = hn::Add(fx, hn::Set(di, static_cast<std::int16_t>(fxo)));
+      const auto sy = hn::Add(fy, hn::Set(di, static_cast<std::int16_t>(fyo)));
+      fx = hn::And(sx, k31);
+      fy = hn::And(sy, k31);
+      lx = hn::Add(lx, hn::BitCast(du, hn::ShiftRight<5>(sx)));
+      downBit = hn::Add(downBit, hn::BitCast(du, hn::ShiftRight<5>(sy)));
+    }
     const auto z = hn::And(hn::ShiftRight<8>(c), hn::Set(du, 0x80));
     const auto ia = hn::Or(hn::Or(lx, z), hn::Set(du, 0x8000));
     const auto ib = hn::Add(ia, hn::Set(du, 1));
@@ -82,7 +98,9 @@ HWY_INLINE void fastChunk8(const std::uint8_t* win, std::size_t step, bool three
       const auto r2 = loadWindows(d8, p + 2 * step, perm);
       const auto c0 = hn::BitCast(di, hn::TableLookupBytesOr0(r2, ia8));
       const auto c1 = hn::BitCast(di, hn::TableLookupBytesOr0(r2, ib8));
-      const auto down = hn::RebindMask(di, hn::TestBit(c, hn::Set(du, RemapPlan::kDyBit)));
+      const auto down = kOffset
+                            ? hn::RebindMask(di, hn::Ne(downBit, hn::Zero(du)))
+                            : hn::RebindMask(di, hn::TestBit(c, hn::Set(du, RemapPlan::kDyBit)));
       t0 = hn::IfThenElse(down, b0, t0);
       t1 = hn::IfThenElse(down, b1, t1);
       b0 = hn::IfThenElse(down, c0, b0);
@@ -113,8 +131,11 @@ HWY_INLINE bool simdFloatSum(FloatSum sum) {
 }
 
 // One chunk of a 16-bit image: 32-bit lanes, 4 output pixels per block.
+// kOffset: as fastChunk8.
+template <bool kOffset>
 HWY_INLINE void fastChunk16(const std::uint8_t* win, std::size_t step, bool threeRows, FloatSum sum,
-                            const std::uint16_t* codes, std::uint16_t* out) {
+                            const std::uint16_t* codes, std::uint16_t* out, int fxo = 0,
+                            int fyo = 0) {
   const D8 d8;
   const hn::Repartition<std::uint32_t, D8> du;
   const hn::Repartition<std::int32_t, D8> di;
@@ -134,12 +155,21 @@ HWY_INLINE void fastChunk16(const std::uint8_t* win, std::size_t step, bool thre
     const std::uint8_t* p = win + v * blocksPerVec * RemapPlan::kBlockStrideBytes;
     const auto c = hn::PromoteTo(du, hn::LoadU(dcode, codes + v * lanes));
     const auto ci = hn::BitCast(di, c);
-    const auto fx = hn::And(ci, k31);
-    const auto fy = hn::And(hn::ShiftRight<5>(ci), k31);
+    auto fx = hn::And(ci, k31);
+    auto fy = hn::And(hn::ShiftRight<5>(ci), k31);
+    auto lx = hn::And(hn::ShiftRight<RemapPlan::kLxShift>(c), hn::Set(du, 15));
+    [[maybe_unused]] auto downBit = hn::And(hn::ShiftRight<10>(c), hn::Set(du, 1));
+    if constexpr (kOffset) {
+      const auto sx = hn::Add(fx, hn::Set(di, fxo));
+      const auto sy = hn::Add(fy, hn::Set(di, fyo));
+      fx = hn::And(sx, k31);
+      fy = hn::And(sy, k31);
+      lx = hn::Add(lx, hn::BitCast(du, hn::ShiftRight<5>(sx)));
+      downBit = hn::Add(downBit, hn::BitCast(du, hn::ShiftRight<5>(sy)));
+    }
     // Shuffle index per 32-bit lane: bytes [2lx, 2lx + 1, 0x80, 0x80]
     // (0x80 | ... for a zero pixel): one little-endian 16-bit pixel, zero-extended.
-    const auto lx2 =
-        hn::ShiftLeft<1>(hn::And(hn::ShiftRight<RemapPlan::kLxShift>(c), hn::Set(du, 15)));
+    const auto lx2 = hn::ShiftLeft<1>(lx);
     const auto lo = hn::Or(lx2, hn::And(hn::ShiftRight<8>(c), hn::Set(du, 0x80)));
     const auto ia =
         hn::Or(hn::Or(lo, hn::ShiftLeft<8>(hn::Add(lo, hn::Set(du, 1)))), hn::Set(du, 0x80800000u));
@@ -157,7 +187,9 @@ HWY_INLINE void fastChunk16(const std::uint8_t* win, std::size_t step, bool thre
       const auto r2 = loadWindows(d8, p + 2 * step, perm);
       const auto c0 = hn::BitCast(di, hn::TableLookupBytesOr0(r2, ia8));
       const auto c1 = hn::BitCast(di, hn::TableLookupBytesOr0(r2, ib8));
-      const auto down = hn::RebindMask(di, hn::TestBit(c, hn::Set(du, RemapPlan::kDyBit)));
+      const auto down = kOffset
+                            ? hn::RebindMask(di, hn::Ne(downBit, hn::Zero(du)))
+                            : hn::RebindMask(di, hn::TestBit(c, hn::Set(du, RemapPlan::kDyBit)));
       t0 = hn::IfThenElse(down, b0, t0);
       t1 = hn::IfThenElse(down, b1, t1);
       b0 = hn::IfThenElse(down, c0, b0);
@@ -250,9 +282,9 @@ void remapRowsT(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0,
               (rowChunk + static_cast<std::size_t>(c)) * static_cast<std::size_t>(chunkPx);
           const auto* win = reinterpret_cast<const std::uint8_t*>(first);
           if constexpr (sizeof(T) == 1) {
-            fastChunk8(win, src.step[0], chunk.rows == 3, codes, o);
+            fastChunk8<false>(win, src.step[0], chunk.rows == 3, codes, o);
           } else {
-            fastChunk16(win, src.step[0], chunk.rows == 3, plan.floatSum, codes, o);
+            fastChunk16<false>(win, src.step[0], chunk.rows == 3, plan.floatSum, codes, o);
           }
           for (std::uint32_t m = chunk.fixupMask; m != 0; m &= m - 1) {
             const int i = __builtin_ctz(m);
@@ -268,7 +300,104 @@ void remapRowsT(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0,
   }
 }
 
-void RemapRows(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0, int y1) {
+// One output pixel with its source moved by `s` (1/32 px), exactly as
+// cv::remap computes it on the shifted map (remap_offset.h).
+template <typename T>
+HWY_INLINE T shiftedPixel(const RemapPlan& plan, const cv::Mat& src, const cv::Vec2s& xy,
+                          std::uint16_t f, Shift32 s) {
+  const std::int64_t px = std::int64_t{xy[0]} * 32 + (f & 31u) + s.x;
+  const std::int64_t py = std::int64_t{xy[1]} * 32 + ((f >> 5) & 31u) + s.y;
+  const int sx = static_cast<int>(std::clamp<std::int64_t>(px >> 5, -32768, 32767));
+  const int sy = static_cast<int>(std::clamp<std::int64_t>(py >> 5, -32768, 32767));
+  const unsigned index = static_cast<unsigned>(((py & 31) << 5) | (px & 31));
+  return remapPixelScalar<T>(src.data, src.step[0], src.cols, src.rows, sx, sy, index,
+                             plan.floatSum);
+}
+
+template <typename T>
+HWY_INLINE void shiftedPixels(const RemapPlan& plan, const cv::Mat& src, T* out, int y, int x0,
+                              int x1, Shift32 s) {
+  const cv::Vec2s* xy = plan.xy.ptr<cv::Vec2s>(y);
+  const std::uint16_t* f = plan.fraction.ptr<std::uint16_t>(y);
+  for (int x = x0; x < x1; ++x) out[x] = shiftedPixel<T>(plan, src, xy[x], f[x], s);
+}
+
+// The rows with a disparity offset: every block's shift (remap_offset.h), then
+// per chunk the window path when the chunk's limits allow the shift (the
+// window moved by the whole pixels, the fractions carried in the lanes), the
+// zero fill when the chunk stays outside, else the scalar path on the shifted
+// positions.
+template <typename T>
+void remapRowsShiftedT(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0, int y1,
+                       const DisparityOffset& offset) {
+  const int chunkPx = plan.chunkPx;
+  const int cpr = plan.chunksPerRow;
+  const int width = plan.outputSize.width;
+  for (int y = y0; y < y1; ++y) {
+    T* out = dst.ptr<T>(y);
+    const cv::Vec2f* dd = plan.dSrcDd.ptr<cv::Vec2f>(y);
+    const std::size_t rowChunk = static_cast<std::size_t>(y) * static_cast<std::size_t>(cpr);
+    int block = -1;
+    Shift32 s;
+    for (int c = 0; c < cpr; ++c) {
+      const int x0 = c * chunkPx;
+      if (x0 / kOffsetBlockPx != block) {
+        block = x0 / kOffsetBlockPx;
+        s = shift32(offset, dd[block], block, y, width);
+      }
+      const std::size_t index = rowChunk + static_cast<std::size_t>(c);
+      const RemapPlan::Chunk& chunk = plan.chunks[index];
+      const RemapPlan::OffsetLimits& limits = plan.offsetLimits[index];
+      if (y + kPrefetchRows < y1) prefetchSource<T>(plan, src, rowChunk, kPrefetchRows * cpr + c);
+      T* o = out + x0;
+      [[maybe_unused]] const int ix = s.x >> 5, iy = s.y >> 5;  // floor
+      [[maybe_unused]] const int fxo = s.x & 31, fyo = s.y & 31;
+      const int whole = std::max(std::abs(ix), std::abs(iy));
+      if (chunk.kind == RemapPlan::ChunkKind::kZero && whole + 2 <= limits.margin) {
+        std::memset(o, 0, sizeof(T) * static_cast<std::size_t>(chunkPx));
+        continue;
+      }
+#if HWY_TARGET != HWY_SCALAR
+      if (chunk.kind == RemapPlan::ChunkKind::kFast && whole + 1 <= limits.margin &&
+          fxo < limits.xCarryLimit && fyo < limits.yCarryLimit &&
+          (sizeof(T) == 1 || simdFloatSum(plan.floatSum))) {
+        const int rows = chunk.rows == 3 || fyo > 0 ? 3 : 2;
+        const std::intptr_t first =
+            reinterpret_cast<std::intptr_t>(src.data) +
+            static_cast<std::intptr_t>(chunk.srcY + iy) * static_cast<std::intptr_t>(src.step[0]) +
+            static_cast<std::intptr_t>(chunk.srcX + ix) * static_cast<std::intptr_t>(sizeof(T));
+        if (windowInBuffer(src, first, rows)) {
+          const std::uint16_t* codes =
+              plan.codes.data() + index * static_cast<std::size_t>(chunkPx);
+          const auto* win = reinterpret_cast<const std::uint8_t*>(first);
+          if constexpr (sizeof(T) == 1) {
+            fastChunk8<true>(win, src.step[0], rows == 3, codes, o, fxo, fyo);
+          } else {
+            fastChunk16<true>(win, src.step[0], rows == 3, plan.floatSum, codes, o, fxo, fyo);
+          }
+          continue;
+        }
+      }
+#endif
+      shiftedPixels<T>(plan, src, out, y, x0, x0 + chunkPx, s);
+    }
+    for (int x = cpr * chunkPx; x < width; ++x) {  // the row's tail
+      const int b = x / kOffsetBlockPx;
+      shiftedPixels<T>(plan, src, out, y, x, x + 1, shift32(offset, dd[b], b, y, width));
+    }
+  }
+}
+
+void RemapRows(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0, int y1,
+               const DisparityOffset* offset) {
+  if (offset != nullptr && !offset->isZero() && !plan.dSrcDd.empty()) {
+    if (plan.elemSize == 1) {
+      remapRowsShiftedT<std::uint8_t>(plan, src, dst, y0, y1, *offset);
+    } else {
+      remapRowsShiftedT<std::uint16_t>(plan, src, dst, y0, y1, *offset);
+    }
+    return;
+  }
   if (plan.elemSize == 1) {
     remapRowsT<std::uint8_t>(plan, src, dst, y0, y1);
   } else {
@@ -290,8 +419,9 @@ namespace alignd {
 HWY_EXPORT(RemapRows);
 HWY_EXPORT(TargetName);
 
-void remapRows(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0, int y1) {
-  HWY_DYNAMIC_DISPATCH(RemapRows)(plan, src, dst, y0, y1);
+void remapRows(const RemapPlan& plan, const cv::Mat& src, cv::Mat& dst, int y0, int y1,
+               const DisparityOffset* offset) {
+  HWY_DYNAMIC_DISPATCH(RemapRows)(plan, src, dst, y0, y1, offset);
 }
 
 const char* remapKernelTarget() {

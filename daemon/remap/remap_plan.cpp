@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <climits>
+#include <cstdint>
 
 namespace alignd {
 namespace {
@@ -53,7 +54,7 @@ FloatSum openCvFloatSum() {
 }
 
 RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size sourceSize,
-                           int elemSize) {
+                           int elemSize, const cv::Mat& dSrcDd) {
   CV_Assert(xy.type() == CV_16SC2 && fraction.type() == CV_16UC1 && xy.size() == fraction.size());
   CV_Assert(elemSize == 1 || elemSize == 2);
 
@@ -66,6 +67,7 @@ RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size 
   plan.chunkPx = kBlocksPerChunk * plan.blockPx;
   plan.chunksPerRow = plan.outputSize.width / plan.chunkPx;
   plan.xy = xy.clone();
+  if (!dSrcDd.empty()) plan.dSrcDd = dSrcDd.clone();
   cv::bitwise_and(fraction, cv::Scalar(cv::INTER_TAB_SIZE2 - 1), plan.fraction);
 
   const int windowPx = kWindowBytes / elemSize;
@@ -77,6 +79,7 @@ RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size 
   const int chunkPx = plan.chunkPx;
   plan.chunks.resize(static_cast<std::size_t>(rows) * static_cast<std::size_t>(cpr));
   plan.codes.assign(plan.chunks.size() * static_cast<std::size_t>(chunkPx), kZeroBit);
+  plan.offsetLimits.resize(plan.chunks.size());
 
   for (int y = 0; y < rows; ++y) {
     const cv::Vec2s* pxy = plan.xy.ptr<cv::Vec2s>(y);
@@ -110,6 +113,16 @@ RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size 
         }
       }
       if (allOutside) {
+        // How far every pixel is outside: the least, over the pixels, of the
+        // largest distance by which one of its coordinates is out.
+        int far = INT16_MAX;
+        for (int i = 0; i < chunkPx; ++i) {
+          const int sx = pxy[x0 + i][0];
+          const int sy = pxy[x0 + i][1];
+          const int out = std::max({sx - (width - 1), -1 - sx, sy - (height - 1), -1 - sy});
+          far = std::min(far, out);
+        }
+        plan.offsetLimits[chunkIndex].margin = static_cast<std::int16_t>(far);
         chunk.kind = ChunkKind::kZero;
         ++plan.zeroChunks;
         continue;
@@ -126,14 +139,26 @@ RemapPlan RemapPlan::build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size 
       chunk.fixupMask = fixup;
       ++plan.fastChunks;
       plan.fixupPixels += static_cast<std::size_t>(__builtin_popcount(fixup));
+      int margin = INT16_MAX;
+      int edgeFx = -1, downFy = -1;
       for (int i = 0; i < chunkPx; ++i) {
         const int sx = pxy[x0 + i][0];
         const int sy = pxy[x0 + i][1];
-        if (!(sx >= 0 && sx + 1 < width && sy >= 0 && sy + 1 < height)) continue;  // stays zero
+        if (!(sx >= 0 && sx + 1 < width && sy >= 0 && sy + 1 < height)) {
+          margin = -1;  // a border or zero pixel: an offset takes the scalar path
+          continue;     // stays zero
+        }
         const int lx = sx - plan.blockPx * (i / plan.blockPx) - minX;
+        margin = std::min({margin, sx, width - 2 - sx, sy, height - 2 - sy});
+        if (lx == maxLx) edgeFx = std::max(edgeFx, static_cast<int>(pf[x0 + i] & 31u));
+        if (sy > minY) downFy = std::max(downFy, static_cast<int>((pf[x0 + i] >> 5) & 31u));
         codes[i] =
             static_cast<std::uint16_t>(pf[x0 + i] | (sy > minY ? kDyBit : 0) | (lx << kLxShift));
       }
+      OffsetLimits& limits = plan.offsetLimits[chunkIndex];
+      limits.margin = static_cast<std::int16_t>(margin);
+      limits.xCarryLimit = static_cast<std::uint8_t>(edgeFx < 0 ? 32 : 32 - edgeFx);
+      limits.yCarryLimit = static_cast<std::uint8_t>(downFy < 0 ? 32 : 32 - downFy);
     }
   }
   return plan;

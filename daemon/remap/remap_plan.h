@@ -87,12 +87,30 @@ struct RemapPlan {
   cv::Mat xy;                        // CV_16SC2 copy of the original map (scalar path)
   cv::Mat fraction;                  // CV_16UC1, already masked to 10 bits
 
+  // Where a chunk may take a disparity offset (remap_offset.h) on the window
+  // path: every pixel inside the source at least `margin` whole pixels from
+  // its edges (taps included; -1: not every pixel is inside), and the
+  // block offset's fraction (1/32 px) below xCarryLimit / yCarryLimit, so that
+  // no pixel's carry leaves the 16-byte window or needs a fourth source row.
+  // Zero chunks: `margin` is how far every pixel is outside. Anything else
+  // goes through the scalar path on the shifted positions.
+  struct OffsetLimits {
+    std::int16_t margin = -1;
+    std::uint8_t xCarryLimit = 0;
+    std::uint8_t yCarryLimit = 0;
+  };
+  std::vector<OffsetLimits> offsetLimits;  // per chunk
+  // ∂src/∂d per offset block (CV_32FC2, remap_offset.h); empty: the map does
+  // not move with the disparity and an offset leaves it as it is.
+  cv::Mat dSrcDd;
+
   // Counts for tests and benchmarks.
   std::size_t zeroChunks = 0, fastChunks = 0, slowChunks = 0, fixupPixels = 0;
 
   // Cuts the map. xy CV_16SC2, fraction CV_16UC1 of the same size; elemSize 1 or 2.
+  // dSrcDd: as the member (may be empty).
   static RemapPlan build(const cv::Mat& xy, const cv::Mat& fraction, cv::Size sourceSize,
-                         int elemSize);
+                         int elemSize, const cv::Mat& dSrcDd = cv::Mat());
 };
 
 // OpenCV's INTER_LINEAR fixed-point weights for table index `index` (0..1023),

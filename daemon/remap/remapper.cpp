@@ -22,7 +22,7 @@ Status validateRemapSpec(const RemapSpec& spec) {
   if (spec.sourceType != CV_8UC1 && spec.sourceType != CV_16UC1) {
     return Status::error("remap map: field 'sourceType': only CV_8UC1 and CV_16UC1 are supported");
   }
-  return Status::ok();
+  return validateDisparityDerivative(spec.dSrcDd, spec.xy.size());
 }
 
 Result<std::unique_ptr<Remapper>> makeRemapper(std::string_view name, const RemapSpec& spec) {

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "daemon/core/status.h"
+#include "daemon/remap/remap_offset.h"
 
 namespace alignd {
 
@@ -22,6 +23,10 @@ struct RemapSpec {
   cv::Mat fraction;
   cv::Size sourceSize;  // size of every src given to remap()
   int sourceType = 0;   // CV_8UC1 or CV_16UC1
+  // ∂src/∂d per offset block (remap_offset.h: CV_32FC2, one per 32 output
+  // columns and row), for remap() with a disparity offset; empty: the map
+  // does not move with the disparity and an offset leaves it as it is.
+  cv::Mat dSrcDd;
 };
 
 // One bilinear remap with a map fixed at construction:
@@ -42,7 +47,11 @@ class Remapper {
   Remapper& operator=(const Remapper&) = delete;
 
   // dst must be pre-sized: outputSize(), sourceType.
-  virtual Status remap(const cv::Mat& src, cv::Mat& dst) const = 0;
+  Status remap(const cv::Mat& src, cv::Mat& dst) const { return remap(src, dst, {}); }
+  // The same with the map shifted by a disparity offset (remap_offset.h); a
+  // zero offset is the call above, bit for bit. Both remappers give the same
+  // result for the same offset.
+  virtual Status remap(const cv::Mat& src, cv::Mat& dst, const DisparityOffset& offset) const = 0;
 
   virtual std::string_view name() const = 0;
   virtual cv::Size outputSize() const = 0;

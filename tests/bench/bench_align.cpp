@@ -74,8 +74,10 @@ const Rig& rig(cv::Size size) {
     r->src8[c] = groundImage(size, CV_8UC1, 11u + static_cast<unsigned>(c));
     r->src16[c] = groundImage(size, CV_16UC1, 11u + static_cast<unsigned>(c));
     const FusedRectifyMap& m = r->fused->maps[static_cast<std::size_t>(c)];
-    r->fast8[c] = std::make_unique<FastRemapper>(RemapSpec{m.xy(), m.fraction(), size, CV_8UC1});
-    r->fast16[c] = std::make_unique<FastRemapper>(RemapSpec{m.xy(), m.fraction(), size, CV_16UC1});
+    r->fast8[c] =
+        std::make_unique<FastRemapper>(RemapSpec{m.xy(), m.fraction(), size, CV_8UC1, {}});
+    r->fast16[c] =
+        std::make_unique<FastRemapper>(RemapSpec{m.xy(), m.fraction(), size, CV_16UC1, {}});
   }
   const cv::Vec2d s = r->aligner->shiftPerPixel(1) * kBenchDisparityPx;
   r->shift = cv::Matx23d(1, 0, s[0], 0, 1, s[1]);
@@ -289,6 +291,62 @@ void BM_PairRatios(benchmark::State& state) {
 }
 BENCHMARK(BM_PairRatios)->Apply(sizesAndThreads);
 
+// A disparity offset at remap time (remap_offset.h) against the map as built:
+// camera 1's fused map with its derivative, the fast kernel and cv::remap, at
+// offsets 0, +0.3 and -2.7 px, interleaved in one loop; each path's median
+// time and its ratio to the fast kernel at offset 0 (range(3): 8 or 16 bit).
+void BM_RemapOffsetRatios(benchmark::State& state) {
+  const Rig& r = rig(sizeOf(state));
+  const int threads = useThreads(static_cast<int>(state.range(2)));
+  const int type = state.range(3) == 16 ? CV_16UC1 : CV_8UC1;
+  const FusedRectifyMap& m = r.fused->maps[1];
+  const RemapSpec spec{m.xy(), m.fraction(), r.size, type, m.disparityDerivative()};
+  auto fast = makeRemapper("fast", spec);
+  auto cv = makeRemapper("opencv", spec);
+  if (!fast || !cv || m.disparityDerivative().empty()) {
+    state.SkipWithError("no remapper with a derivative");
+    return;
+  }
+  const cv::Mat& src = type == CV_8UC1 ? r.src8[1] : r.src16[1];
+  cv::Mat out(r.size, type);
+  bool failed = false;
+  struct Path {
+    const char* name;
+    const Remapper* remapper;
+    DisparityOffset offset;
+    std::vector<double> ms;
+  };
+  std::vector<Path> paths = {{"fast_0", fast.value().get(), {}, {}},
+                             {"fast_+0.3", fast.value().get(), {0.3, 0, 0}, {}},
+                             {"fast_-2.7", fast.value().get(), {-2.7, 0, 0}, {}},
+                             {"cv_0", cv.value().get(), {}, {}},
+                             {"cv_+0.3", cv.value().get(), {0.3, 0, 0}, {}}};
+  std::size_t first = 0;
+  for (auto _ : state) {
+    for (std::size_t k = 0; k < paths.size(); ++k) {
+      Path& p = paths[(first + k) % paths.size()];
+      const double t0 = processCpuMs();
+      failed |= !p.remapper->remap(src, out, p.offset);
+      p.ms.push_back(processCpuMs() - t0);
+    }
+    first = (first + 1) % paths.size();
+    benchmark::DoNotOptimize(out.data);
+  }
+  if (failed) state.SkipWithError("a remap failed");
+  setCounters(state, threads,
+              static_cast<double>(r.size.area()) * static_cast<double>(paths.size()));
+  for (const Path& p : paths) {
+    std::vector<double> ratio(p.ms.size());
+    for (std::size_t i = 0; i < p.ms.size(); ++i) ratio[i] = p.ms[i] / paths[0].ms[i];
+    state.counters[std::string(p.name) + "_ms"] = median(p.ms);
+    if (&p != &paths[0]) state.counters[std::string(p.name) + "/fast_0"] = median(ratio);
+  }
+  state.SetLabel(std::string(FastRemapper::simdTarget()));
+}
+BENCHMARK(BM_RemapOffsetRatios)
+    ->ArgsProduct({{1280}, {1024}, {1}, {8, 16}})
+    ->ArgNames({"w", "h", "threads", "bits"});
+
 // ---- one image -------------------------------------------------------------
 
 enum class Kernel { kCvFloat, kCvFixed, kFast };
@@ -431,7 +489,7 @@ void BM_BuildFastPlans(benchmark::State& state) {
   for (auto _ : state) {
     for (int c = 0; c < 2; ++c) {
       const FusedRectifyMap& m = r.fused->maps[static_cast<std::size_t>(c)];
-      auto made = makeRemapper("fast", {m.xy(), m.fraction(), r.size, CV_8UC1});
+      auto made = makeRemapper("fast", {m.xy(), m.fraction(), r.size, CV_8UC1, {}});
       if (!made) state.SkipWithError("makeRemapper failed");
       benchmark::DoNotOptimize(made.value().get());
     }

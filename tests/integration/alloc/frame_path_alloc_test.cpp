@@ -32,6 +32,7 @@
 #include <filesystem>
 #include <fstream>
 #include <new>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
@@ -41,6 +42,7 @@
 #include "daemon/align/calibration.h"
 #include "daemon/align/rig_aligner.h"
 #include "daemon/pipeline/pipeline.h"
+#include "daemon/remap/remapper.h"
 #include "daemon/storage/session_writer.h"
 #include "drivers/replay/replay_source.h"
 #include "tests/support/process.h"
@@ -283,6 +285,55 @@ TEST(AllocationCounter, CountsAllocationsOnOtherThreadsOnly) {
   gArmed.store(false);
   delete mine;
   EXPECT_EQ(gCount.load(), 2u);
+}
+
+// A disparity offset at remap time allocates nothing in the fast kernel (the
+// daemon's default, align.remap: fast) once it has run once: it shifts in
+// registers. The cv::remap path makes its shifted map on the stack; what it
+// counts is cv::remap's own allocations per call, printed beside the plain
+// call's for comparison.
+TEST(AllocationCounter, RemapWithADisparityOffsetAllocatesNothing) {
+  tlExempt = true;
+  const cv::Size size(1280, 1024);
+  const cv::Matx33d k(1800, 0, 640, 0, 1800, 512, 0, 0, 1);
+  const cv::Mat dist = (cv::Mat_<double>(1, 5) << -0.1, 0.02, 0, 0, 0);
+  cv::Matx33d p = k;
+  p(0, 2) += 20.0;
+  cv::Mat xy, fraction;
+  cv::initUndistortRectifyMap(k, dist, cv::Matx33d::eye(), p, size, CV_16SC2, xy, fraction);
+  const cv::Mat derivative(size.height, alignd::offsetBlocksPerRow(size.width), CV_32FC2,
+                           cv::Scalar(-1.0, 0.01));
+  for (const int type : {CV_8UC1, CV_16UC1}) {
+    for (const char* name : {"fast", "opencv"}) {
+      auto r = alignd::makeRemapper(name, {xy, fraction, size, type, derivative});
+      ASSERT_TRUE(r.isOk()) << r.message();
+      cv::Mat src(size, type, cv::Scalar(100)), dst(size, type);
+      std::uint64_t counted = 0, plain = 0;
+      std::thread([&] {
+        bool ok = r.value()->remap(src, dst, {0.7, 0, 0}).isOk();  // warm-up
+        ok &= r.value()->remap(src, dst).isOk();
+        gCount.store(0);
+        gArmed.store(true);
+        for (const double px : {0.3, -2.7, 5.1})
+          ok &= r.value()->remap(src, dst, {px, 0, 0}).isOk();
+        gArmed.store(false);
+        counted = gCount.load();
+        gCount.store(0);
+        gArmed.store(true);
+        for (int i = 0; i < 3; ++i) ok &= r.value()->remap(src, dst).isOk();
+        gArmed.store(false);
+        plain = gCount.load();
+        EXPECT_TRUE(ok);
+      }).join();
+      std::printf(
+          "[ alloc    ] %s type %d: 3 remaps with an offset %llu allocations, without %llu\n", name,
+          type, static_cast<unsigned long long>(counted), static_cast<unsigned long long>(plain));
+      if (std::string(name) == "fast") {
+        EXPECT_EQ(counted, 0u) << name << " type " << type;
+        EXPECT_EQ(plain, 0u) << name << " type " << type;
+      }
+    }
+  }
 }
 
 // OpenCV allocates a pool thread's thread-local data (its RNG state) the

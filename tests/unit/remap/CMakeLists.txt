@@ -6,3 +6,10 @@ alignd_add_gtest(test_remap
   SOURCES remap_test.cpp
   LIBS alignd::remap alignd::align alignd::sim opencv_calib3d hwy::hwy
   LABELS "unit")  # its threads are OpenCV's (TBB, not TSan-instrumented)
+
+# A disparity offset at remap time: the fast kernel against cv::remap on the
+# shifted map, both depths.
+alignd_add_gtest(test_remap_offset
+  SOURCES remap_offset_test.cpp
+  LIBS alignd::remap opencv_calib3d hwy::hwy
+  LABELS "unit")

@@ -96,7 +96,7 @@ struct Comparison {
 };
 
 Comparison compareWithOpenCv(const Maps& maps, const cv::Mat& src, const std::string& what) {
-  RemapSpec spec{maps.xy, maps.fraction, src.size(), src.type()};
+  RemapSpec spec{maps.xy, maps.fraction, src.size(), src.type(), {}};
   auto fast = makeRemapper("fast", spec);
   auto ref = makeRemapper("opencv", spec);
   EXPECT_TRUE(fast.isOk()) << fast.message();
@@ -158,7 +158,7 @@ TEST_P(RemapDepth, RectificationMapUsesTheFastPath) {
   const cv::Size size(1280, 1024);
   RemapSpec spec;
   const Maps m = rectificationMaps(size, 23.7);
-  spec = {m.xy, m.fraction, size, GetParam()};
+  spec = {m.xy, m.fraction, size, GetParam(), {}};
   const FastRemapper fast(spec);
   // Not a speed test: a rectification map must not fall back to scalar code
   // for more than a sliver of its chunks, or the kernel's design has failed.
@@ -214,7 +214,7 @@ TEST_P(RemapDepth, RoiSourceAndDestinationMatchOpenCv) {
   const cv::Mat parent = texture(cv::Size(700, 520), type, 5);
   const cv::Mat src = parent(cv::Rect(30, 17, 640, 480));
   const Maps m = rectificationMaps(cv::Size(640, 480), -12.5, 1.0);
-  RemapSpec spec{m.xy, m.fraction, src.size(), type};
+  RemapSpec spec{m.xy, m.fraction, src.size(), type, {}};
   auto fast = makeRemapper("fast", spec);
   ASSERT_TRUE(fast.isOk());
   cv::Mat dstParent(500, 660, type, cv::Scalar(5));
@@ -232,7 +232,7 @@ TEST_P(RemapDepth, ThreadCountDoesNotChangeTheResult) {
   const cv::Size size(1280, 1024);
   const cv::Mat src = texture(size, type, 6);
   const Maps m = rectificationMaps(size, 8.0);
-  auto fast = makeRemapper("fast", {m.xy, m.fraction, size, type});
+  auto fast = makeRemapper("fast", {m.xy, m.fraction, size, type, {}});
   ASSERT_TRUE(fast.isOk());
   const int saved = cv::getNumThreads();
   cv::Mat one(size, type), many(size, type);
@@ -258,7 +258,7 @@ TEST(Remap16, IntegerPositionsGiveTheSourcePixel) {
   }
   const Maps m = affineMaps(cv::Size(64, 64), 1.0, 0.0, {0.0, 0.0});
   expectExact(compareWithOpenCv(m, src, "16-bit integer positions"));
-  auto fast = makeRemapper("fast", {m.xy, m.fraction, src.size(), CV_16UC1});
+  auto fast = makeRemapper("fast", {m.xy, m.fraction, src.size(), CV_16UC1, {}});
   ASSERT_TRUE(fast.isOk());
   cv::Mat got(src.size(), CV_16UC1);
   ASSERT_TRUE(fast.value()->remap(src, got).isOk());
@@ -276,7 +276,7 @@ TEST(Remap16, HalfwayValuesRoundHalfToEvenAsOpenCv) {
   }
   const Maps m = affineMaps(cv::Size(62, 6), 1.0, 0.0, {0.5, 0.0});
   expectExact(compareWithOpenCv(m, src, "16-bit half-way values"));
-  auto fast = makeRemapper("fast", {m.xy, m.fraction, src.size(), CV_16UC1});
+  auto fast = makeRemapper("fast", {m.xy, m.fraction, src.size(), CV_16UC1, {}});
   ASSERT_TRUE(fast.isOk());
   cv::Mat got(m.xy.size(), CV_16UC1);
   ASSERT_TRUE(fast.value()->remap(src, got).isOk());
@@ -359,21 +359,21 @@ TEST(FusedMapRemapper, FastKernelBehindApplyGivesTheSameAlignedImages) {
 
 TEST(RemapFactory, RejectsUnknownNamesAndBadMaps) {
   const Maps m = rectificationMaps(cv::Size(64, 48), 0.0);
-  auto bad = makeRemapper("cuda", {m.xy, m.fraction, cv::Size(64, 48), CV_8UC1});
+  auto bad = makeRemapper("cuda", {m.xy, m.fraction, cv::Size(64, 48), CV_8UC1, {}});
   ASSERT_FALSE(bad.isOk());
   EXPECT_NE(bad.message().find("cuda"), std::string::npos);
 
   cv::Mat floatMap(48, 64, CV_32FC2);
-  auto wrongXy = makeRemapper("fast", {floatMap, m.fraction, cv::Size(64, 48), CV_8UC1});
+  auto wrongXy = makeRemapper("fast", {floatMap, m.fraction, cv::Size(64, 48), CV_8UC1, {}});
   ASSERT_FALSE(wrongXy.isOk());
   EXPECT_NE(wrongXy.message().find("'xy'"), std::string::npos);
 
-  auto wrongFraction =
-      makeRemapper("fast", {m.xy, m.fraction(cv::Rect(0, 0, 10, 10)), cv::Size(64, 48), CV_8UC1});
+  auto wrongFraction = makeRemapper(
+      "fast", {m.xy, m.fraction(cv::Rect(0, 0, 10, 10)), cv::Size(64, 48), CV_8UC1, {}});
   ASSERT_FALSE(wrongFraction.isOk());
   EXPECT_NE(wrongFraction.message().find("'fraction'"), std::string::npos);
 
-  auto wrongType = makeRemapper("opencv", {m.xy, m.fraction, cv::Size(64, 48), CV_32FC1});
+  auto wrongType = makeRemapper("opencv", {m.xy, m.fraction, cv::Size(64, 48), CV_32FC1, {}});
   ASSERT_FALSE(wrongType.isOk());
   EXPECT_NE(wrongType.message().find("'sourceType'"), std::string::npos);
 }
@@ -381,7 +381,7 @@ TEST(RemapFactory, RejectsUnknownNamesAndBadMaps) {
 TEST(RemapFactory, WrongImagesAreErrorsAndLeaveDstUntouched) {
   const Maps m = rectificationMaps(cv::Size(64, 48), 0.0);
   for (const char* name : {"fast", "opencv"}) {
-    auto r = makeRemapper(name, {m.xy, m.fraction, cv::Size(64, 48), CV_8UC1});
+    auto r = makeRemapper(name, {m.xy, m.fraction, cv::Size(64, 48), CV_8UC1, {}});
     ASSERT_TRUE(r.isOk());
     EXPECT_EQ(r.value()->name(), name);
     cv::Mat dst(48, 64, CV_8UC1, cv::Scalar(3));
