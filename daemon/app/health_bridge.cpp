@@ -295,7 +295,10 @@ std::int64_t PipelineHealth::lastProgressNs() {
 }
 
 nlohmann::json PipelineHealth::status() {
-  return document(monotonicNs());
+  const std::int64_t now = monotonicNs();
+  nlohmann::json doc = document(now);
+  doc["process"] = toJson(processCost_.sample(now));
+  return doc;
 }
 
 nlohmann::json PipelineHealth::document(std::int64_t nowNs) {

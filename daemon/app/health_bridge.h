@@ -19,6 +19,7 @@
 #include "daemon/core/status.h"
 #include "daemon/health/health_provider.h"
 #include "daemon/health/health_server.h"
+#include "daemon/health/process_cost.h"
 #include "daemon/health/systemd_notifier.h"
 #include "daemon/health/watchdog_policy.h"
 #include "daemon/pipeline/pipeline.h"
@@ -131,6 +132,9 @@ class PipelineHealth final : public HealthProvider {
   std::int64_t createdNs_;
   std::atomic<bool> stopping_{false};
   std::atomic<bool> readyTimedOut_{false};
+  // The status document's "process" member: sampled by status() only, i.e.
+  // on the health server's thread, between its requests.
+  ProcessCostMeter processCost_;
 
   std::mutex mutex_;
   std::deque<Sample> samples_;

@@ -2,6 +2,7 @@
 # policy. Depends on core only; the pipeline implements HealthProvider.
 add_library(alignd_health STATIC
   health_server.cpp
+  process_cost.cpp
   service_log.cpp
   systemd_notifier.cpp)
 add_library(alignd::health ALIAS alignd_health)

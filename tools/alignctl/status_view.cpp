@@ -119,6 +119,35 @@ void queues(std::ostringstream& out, const json& list) {
   }
 }
 
+// The process's own cost: CPU and memory, then each thread by name.
+void process(std::ostringstream& out, const json& p) {
+  if (!p.is_object()) return;
+  if (auto error = text(p, "error")) {
+    out << "process:   ! " << *error << "\n";
+    return;
+  }
+  std::string s;
+  auto add = [&s](const std::string& part) { s += (s.empty() ? "" : "  ") + part; };
+  if (auto cpu = number(p, "cpu_percent")) {
+    std::string part = "cpu " + fixed(*cpu, 1) + " %";
+    if (auto window = number(p, "window_s")) part += " over " + fixed(*window, 1) + " s";
+    add(part);
+  }
+  if (auto t = number(p, "cpu_s")) add("cpu time " + fixed(*t, 1) + " s");
+  if (auto rss = number(p, "rss_bytes")) add("rss " + formatBytes(*rss));
+  if (!s.empty()) out << "process:   " << s << "\n";
+  const json* threads = member(p, "threads");
+  if (threads == nullptr || !threads->is_array()) return;
+  for (const json& t : *threads) {
+    const auto tid = number(t, "tid");
+    const auto cpu = number(t, "cpu_percent");
+    const auto time = number(t, "cpu_s");
+    out << "  " << pad(text(t, "name").value_or("?"), 18) << pad(tid ? num(*tid) : "-", 9)
+        << pad(cpu ? fixed(*cpu, 1) + " %" : "-", 10) << (time ? fixed(*time, 2) + " s" : "-")
+        << "\n";
+  }
+}
+
 }  // namespace
 
 std::string formatBytes(double bytes) {
@@ -201,6 +230,7 @@ std::string formatStatus(const json& status) {
                                        {"clients_dropped", "dropped"}});
     if (!s.empty()) out << "socket:    " << s << "\n";
   }
+  if (const json* p = member(status, "process")) process(out, *p);
   return out.str();
 }
 

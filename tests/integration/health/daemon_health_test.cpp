@@ -4,11 +4,16 @@
 #include <sys/socket.h>
 #include <sys/un.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -310,6 +315,90 @@ TEST_F(DaemonHealthTest, AbuseCostsOnlyTheAbusersTheirConnections) {
   auto view = alignctl({"status"}, *d);
   EXPECT_EQ(view.code, 0) << view.err;
   EXPECT_EQ(d->terminate(), 0) << d->stderrText();
+}
+
+// The process's own cost, against a replay as fast as it goes: the writer
+// thread's CPU time stands still while recording is paused (the replay
+// threads' grows: the pipeline goes on) and grows once it writes again; the
+// RSS is the one the kernel shows for the process.
+TEST_F(DaemonHealthTest, ProcessCostShowsANamedThreadsCpuGrowWhenItWorks) {
+  const Flight f = test::cycledFlight(*rendered_, dir_.path() / "flight", 200);
+  Daemon d(dir_.path(), f, {"--altitude", "80", "--fast", "--loop", "100000"});
+  ASSERT_TRUE(d.waitForSocket()) << d.stderrText();
+  ASSERT_TRUE(d.request("record pause").has_value());
+  ASSERT_TRUE(d.statusWhen([](const json& j) {
+    return j["storage"]["sets_not_stored"].get<std::uint64_t>() >= 20;
+  })) << d.stderrText();
+
+  auto threadCpu = [](const json& doc, const std::string& name) {
+    double cpu = -1.0;
+    for (const json& t : doc["process"]["threads"]) {
+      if (t["name"] == name) cpu = std::max(cpu, 0.0) + t["cpu_s"].get<double>();
+    }
+    return cpu;  // -1: no such thread
+  };
+  // Two samples further apart than the meter's 1 s interval.
+  auto window = [&](json& first, json& second) {
+    auto a = d.status();
+    std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+    auto b = d.status();
+    ASSERT_TRUE(a.has_value() && b.has_value());
+    first = *a;
+    second = *b;
+  };
+  json p1, p2;
+  window(p1, p2);
+  ASSERT_TRUE(p2["process"].is_object()) << p2.dump();
+  ASSERT_FALSE(p2["process"].contains("error")) << p2["process"].dump();
+  for (const char* name : {"alignd-pairing", "alignd-align", "alignd-quality", "alignd-writer",
+                           "alignd-health", "alignd-replay", "alignd-maps"}) {
+    EXPECT_GE(threadCpu(p2, name), 0.0) << name << " missing: " << p2["process"].dump();
+  }
+  EXPECT_GE(p2["process"]["window_s"].get<double>(), 1.0);
+  EXPECT_GT(p2["process"]["cpu_percent"].get<double>(), 5.0);
+  EXPECT_GT(p2["process"]["cpu_s"].get<double>(), p1["process"]["cpu_s"].get<double>());
+  // The two replay threads (decoding the recording) are where this replay
+  // spends its CPU; they go on while recording is paused.
+  const double replayPaused = threadCpu(p2, "alignd-replay") - threadCpu(p1, "alignd-replay");
+  const double writerPaused = threadCpu(p2, "alignd-writer") - threadCpu(p1, "alignd-writer");
+  EXPECT_GT(replayPaused, 0.1) << "the pipeline goes on while recording is paused";
+  // The RSS as the kernel reports it for the process, read here at once.
+  std::ifstream statusFile("/proc/" + std::to_string(d.pid()) + "/status");
+  std::string line;
+  double vmRssBytes = 0.0;
+  while (std::getline(statusFile, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) vmRssBytes = std::stod(line.substr(6)) * 1024.0;
+  }
+  const auto now = d.request("status");
+  ASSERT_TRUE(now.has_value());
+  ASSERT_GT(vmRssBytes, 0.0);
+  EXPECT_NEAR((*now)["process"]["rss_bytes"].get<double>(), vmRssBytes, 0.25 * vmRssBytes);
+
+  const std::uint64_t writtenBefore = written(p2);
+  ASSERT_TRUE(d.request("record resume").has_value());
+  ASSERT_TRUE(d.statusWhen([&](const json& j) { return written(j) >= writtenBefore + 20; }));
+  json r1, r2;
+  window(r1, r2);
+  const double writerRecording = threadCpu(r2, "alignd-writer") - threadCpu(r1, "alignd-writer");
+  EXPECT_GE(writerRecording, 0.03) << "the writer works: " << r2["process"].dump();
+  EXPECT_GT(writerRecording, 3.0 * writerPaused)
+      << "paused " << writerPaused << " s, recording " << writerRecording << " s";
+  double writerPercent = 0.0;
+  for (const json& t : r2["process"]["threads"]) {
+    if (t["name"] == "alignd-writer") writerPercent = t["cpu_percent"].get<double>();
+  }
+  EXPECT_GT(writerPercent, 1.0);
+
+  auto view = alignctl({"status"}, d);
+  EXPECT_EQ(view.code, 0) << view.err;
+  EXPECT_NE(view.out.find("process:   cpu "), std::string::npos) << view.out;
+  EXPECT_NE(view.out.find("alignd-writer"), std::string::npos) << view.out;
+  EXPECT_EQ(d.terminate(), 0) << d.stderrText();
+  std::printf(
+      "writer CPU over %.1f s: paused %.3f s, recording %.3f s (%.1f %%); replay threads while "
+      "paused %.3f s\n",
+      r2["process"]["window_s"].get<double>(), writerPaused, writerRecording, writerPercent,
+      replayPaused);
 }
 
 TEST_F(DaemonHealthTest, MalformedRequestsGetErrorReplies) {

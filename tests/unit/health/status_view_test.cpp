@@ -23,7 +23,10 @@ const char* kExample = R"({"state":"degraded","reasons":["camera 1: no frame for
  "disparity":{"px":14.15,"source":"altitude","altitude_m":100.0},
  "storage":{"session":"/var/lib/alignd/20261213T042200Z-1","sets_written":58,
    "bytes_written":1572864,"free_bytes":456,"write_errors":0},
- "health":{"requests":3,"clients":1}})";
+ "health":{"requests":3,"clients":1},
+ "process":{"cpu_percent":41.25,"cpu_s":3600.5,"rss_bytes":125829120,"window_s":1.02,
+   "threads":[{"name":"alignd-align","tid":4242,"cpu_percent":22.5,"cpu_s":1800.25},
+              {"name":"alignd-writer","tid":4243,"cpu_percent":0.0,"cpu_s":12.0}]}})";
 
 bool contains(const std::string& text, const std::string& part) {
   return text.find(part) != std::string::npos;
@@ -50,6 +53,15 @@ TEST(StatusView, ShowsEverySectionOfTheFullDocument) {
   EXPECT_TRUE(contains(view, "written 1.5 MiB"));
   EXPECT_TRUE(contains(view, "free 456 B"));
   EXPECT_TRUE(contains(view, "requests 3"));
+  EXPECT_TRUE(contains(view, "cpu 41.2 % over 1.0 s  cpu time 3600.5 s  rss 120.0 MiB"));
+  EXPECT_TRUE(contains(view, "alignd-align      4242     22.5 %    1800.25 s"));
+  EXPECT_TRUE(contains(view, "alignd-writer     4243     0.0 %     12.00 s"));
+}
+
+TEST(StatusView, AProcessCostErrorIsShownAsSuch) {
+  const std::string view = formatStatus(nlohmann::json::parse(
+      R"({"state":"running","process":{"error":"/proc/self/stat: cannot be read"}})"));
+  EXPECT_TRUE(contains(view, "process:   ! /proc/self/stat: cannot be read")) << view;
 }
 
 TEST(StatusView, PrintsWhatExistsOfASparseOrMistypedDocument) {
