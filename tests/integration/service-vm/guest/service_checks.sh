@@ -408,9 +408,18 @@ YAML
 }
 
 # ---- watchdog-stop: a stopped (hung) daemon is restarted within WatchdogSec + RestartSec ----
-# The start-limit check goes on from here: the start counter is reset first.
+# On the camera config: the restarted alignd must get frames from the fake
+# cameras, which kept streaming towards the killed process (its control
+# privilege held until the camera's heartbeat timeout, its acquisition left
+# running): watchdog-restart-frames.
 check_watchdog_stop() {
   local pid t0 t1 bound elapsed msg
+  systemctl stop alignd
+  use_config /etc/alignd/cameras.yaml
+  systemctl reset-failed alignd 2>/dev/null
+  start_blocking || { fail watchdog-stop "the camera config did not start"; return; }
+  wait_until 30 sets_beyond 3
+  say "before SIGSTOP: $(sets_written) sets written by $(main_pid) on the cameras"
   systemctl reset-failed alignd 2>/dev/null
   pid=$(main_pid)
   t0=$(now)
@@ -433,13 +442,34 @@ check_watchdog_stop() {
     pass watchdog-stop
   fi
   kill -CONT "$pid" 2>/dev/null
+  # The new process: three sets written within TimeoutStartSec (here 10-30 s
+  # to READY in the emulated guest; the cameras' control is free 3 s after the
+  # last heartbeat of the stopped process, long before the restart).
+  local got=""
+  if new_main_pid "$pid"; then
+    wait_until "${START_TIMEOUT%.*}" sets_beyond 3 && got=yes
+  fi
+  say "after the watchdog restart: $(sets_written) sets written by $(main_pid)" \
+      "$(secs "$t1" "$(now)") s after it started; cameras connected: $(hjq -c '[.cameras[].connected]');" \
+      "reasons: $(hjq -c .reasons)"
+  if [[ -n "$got" ]]; then
+    pass watchdog-restart-frames
+  else
+    fail watchdog-restart-frames "the restarted alignd wrote $(sets_written) sets in TimeoutStartSec ($START_TIMEOUT s): $(hjq -c .reasons)"
+  fi
 }
 
 # ---- sigsegv-restart, start-limit: a crash is restarted; crashes in a row stop at StartLimitBurst ----
+# The start counter is reset here (reset-failed): the watchdog restart above
+# may be more than StartLimitIntervalSec ago by now. On the camera config a
+# crash cycle took about 13 s in the emulated guest (the core dump of the
+# locked memory), hence 20 s per start on top of RestartSec.
 check_crashes() {
-  local starts=1 last=$WATCHDOG_PID pid t0 limit segv_ok=""
+  systemctl reset-failed alignd 2>/dev/null
+  local starts=0 last pid t0 limit segv_ok=""
+  last=$(main_pid)
   t0=$(now)
-  limit=$(awk -v b="$BURST" -v r="$RESTART" 'BEGIN { print int(b * (r + 10) + 10) }')
+  limit=$(awk -v b="$BURST" -v r="$RESTART" 'BEGIN { print int(b * (r + 20) + 10) }')
   while le "$(secs "$t0" "$(now)")" "$limit"; do
     [[ "$(prop ActiveState)" == failed ]] && break
     pid=$(main_pid)
