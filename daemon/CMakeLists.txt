@@ -2,7 +2,8 @@
 #   core     -> OpenCV core only (frames, pool, queues)
 #   align    -> core, OpenCV (calibration, maps); knows nothing of cameras
 #   storage  -> core, libdeflate, libzstd, libpng (session files, index; no OpenCV imgcodecs)
-#   pipeline -> core, align, storage (the stages and their threads); it holds
+#   faults   -> storage (fault-injection decorators for the tests)
+#   pipeline -> core, align, storage, faults (the stages and their threads); it holds
 #               the camera interface the drivers implement (frame_source.h)
 #               and names no driver
 #   app      -> everything (config, command line, main): the only place that
@@ -31,6 +32,7 @@ alignd_not_per_pixel(alignd_yaml)
 add_subdirectory(remap)
 add_subdirectory(align)
 add_subdirectory(storage)
+add_subdirectory(faults)
 add_subdirectory(health)
 add_subdirectory(telemetry)
 add_subdirectory(pipeline)

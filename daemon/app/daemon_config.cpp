@@ -109,27 +109,27 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
   al.finish();
 
   YamlSection p = top.section("pipeline");
-  c.pipeline.rawFramesPerCamera =
+  c.pipeline.plumbing.rawFramesPerCamera =
       static_cast<std::size_t>(p.integer("raw_frames_per_camera", 8, 2, 256));
-  c.pipeline.alignedSets = static_cast<std::size_t>(p.integer("aligned_sets", 4, 1, 256));
-  c.pipeline.queueDepth = static_cast<std::size_t>(p.integer("queue_depth", 4, 1, 1024));
+  c.pipeline.plumbing.alignedSets = static_cast<std::size_t>(p.integer("aligned_sets", 4, 1, 256));
+  c.pipeline.plumbing.queueDepth = static_cast<std::size_t>(p.integer("queue_depth", 4, 1, 1024));
   bool allReplay = !c.cameras.empty();
   for (const auto& cam : c.cameras) allReplay = allReplay && cam.source == "replay";
-  c.pipeline.overflow =
+  c.pipeline.plumbing.overflow =
       p.choice("overflow", allReplay ? "block" : "drop_newest", {"drop_newest", "block"}) == "block"
           ? OverflowPolicy::kBlock
           : OverflowPolicy::kDropNewest;
-  c.pipeline.pairingToleranceNs =
+  c.pipeline.plumbing.pairingToleranceNs =
       static_cast<std::int64_t>(p.number("pairing_tolerance_ms", 0.0, 0.0, 10000.0) * 1e6);
-  c.pipeline.remapper = p.choice("remap", "fast", {"fast", "opencv"});
-  c.pipeline.workerThreads = static_cast<int>(p.integer("worker_threads", 1, 0, 256));
-  c.pipeline.pairingMaxWaitNs =
+  c.pipeline.alignment.remapper = p.choice("remap", "fast", {"fast", "opencv"});
+  c.pipeline.plumbing.workerThreads = static_cast<int>(p.integer("worker_threads", 1, 0, 256));
+  c.pipeline.plumbing.pairingMaxWaitNs =
       static_cast<std::int64_t>(p.number("pairing_max_wait_ms", 0.0, 0.0, 60000.0) * 1e6);
   p.finish();
 
   // tracker: the disparity tracker of `disparity.mode: auto` (TrackerOptions).
   YamlSection tr = top.section("tracker");
-  TrackerOptions& to = c.pipeline.tracker;
+  TrackerOptions& to = c.pipeline.alignment.tracker;
   to.everyNFrames = static_cast<int>(tr.integer("every_n_frames", to.everyNFrames, 1, 100000));
   to.downscale = static_cast<int>(tr.integer("downscale", to.downscale, 1, 4));
   if (to.downscale == 3) tr.error("downscale", "must be 1, 2 or 4, got 3");
@@ -152,11 +152,11 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
   to.thresholdPx = tr.number("threshold_px", to.thresholdPx, 0.0, 1000.0);
   to.fitPlane = tr.boolean("fit_plane", to.fitPlane);
   tr.finish();
-  c.pipeline.trackDisparity = c.disparity.mode == DisparityConfig::Mode::kAuto;
+  c.pipeline.alignment.trackDisparity = c.disparity.mode == DisparityConfig::Mode::kAuto;
 
   // quality: per-set SSIM over the valid overlap (QualityOptions).
   YamlSection q = top.section("quality");
-  QualityOptions& qo = c.pipeline.quality;
+  QualityOptions& qo = c.pipeline.alignment.quality;
   qo.enabled = q.boolean("enabled", qo.enabled);
   qo.downscale = static_cast<int>(q.integer("downscale", qo.downscale, 1, 4));
   if (qo.downscale == 3) q.error("downscale", "must be 1, 2 or 4, got 3");

@@ -14,7 +14,7 @@
 namespace alignd {
 
 // How the disparity in use is chosen at start. kAuto tracks it from the
-// images (PipelineOptions::trackDisparity), starting from px, or from f·B/Z
+// images (AlignmentSettings::trackDisparity), starting from px, or from f·B/Z
 // when altitudeM > 0, else from 0.
 struct DisparityConfig {
   enum class Mode { kFixed, kAltitude, kAuto } mode = Mode::kFixed;

@@ -68,7 +68,7 @@ bool sourceConnected(const SourceCounters& m) {
 // Frame sets that went through the writer (stored or deliberately not): the
 // pipeline flows.
 std::uint64_t progressOf(const PipelineSnapshot& s) {
-  return s.setsWritten + s.setsNotStored;
+  return s.write.written.load() + s.write.notStored.load();
 }
 
 // The real-time settings asked for and what the kernel granted (null when
@@ -136,8 +136,8 @@ PipelineHealth::Sample PipelineHealth::sampleOf(const PipelineSnapshot& s, std::
     out.dropped.push_back(droppedOf(c));
     out.incomplete.push_back(c.sourceDrops.incomplete);
   }
-  out.writeErrors = s.writeErrors;
-  out.setsNoBuffer = s.setsDroppedNoAlignedBuffer;
+  out.writeErrors = s.write.writeErrors.load();
+  out.setsNoBuffer = s.align.droppedNoAlignedBuffer.load();
   return out;
 }
 
@@ -167,7 +167,7 @@ PipelineHealth::Derived PipelineHealth::deriveLocked(std::int64_t nowNs) {
   d.freeBytes = freeBytesAt(d.snap.sessionDir);
 
   Assessment& a = d.assessment;
-  a.firstSet = d.snap.setsAligned > 0;
+  a.firstSet = d.snap.align.aligned.load() > 0;
   a.stalledNs = std::max<std::int64_t>(0, nowNs - lastProgressNs_);
   a.flowing = progress > 0 && a.stalledNs <= stallLimitNs_;
 
@@ -257,7 +257,7 @@ PipelineHealth::Derived PipelineHealth::deriveLocked(std::int64_t nowNs) {
     a.reasons.push_back("storage: " + std::to_string(d.now.writeErrors - d.base->writeErrors) +
                         " write errors in the last 10 s (last: " + d.snap.lastStorageError + ")");
   }
-  const bool noSpace = d.snap.storageState == StorageState::kFull ||
+  const bool noSpace = d.snap.write.state.load() == StorageState::kFull ||
                        (d.freeBytes && *d.freeBytes < options_.minFreeBytes) ||
                        (d.base != nullptr && d.now.writeErrors > d.base->writeErrors &&
                         d.snap.lastStorageError.find("No space left") != std::string::npos);
@@ -348,32 +348,33 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
                       {"pushed", q.counters.pushed},
                       {"dropped", q.counters.dropped}});
   }
-  json disparity{
-      {"px", s.disparityPx}, {"source", toString(s.disparitySource)}, {"map_swaps", s.mapSwaps}};
+  json disparity{{"px", s.planner.disparityPx},
+                 {"source", toString(s.planner.disparitySource)},
+                 {"map_swaps", s.planner.mapSwaps}};
   // The flat-ground altitude this disparity stands for (Z = f·B/d).
-  disparity["altitude_m"] =
-      s.disparityPx > 0.0 ? json(aligner_.altitudeForDisparity(s.disparityPx)) : json(nullptr);
-  if (requestedPx_ && std::fabs(*requestedPx_ - s.disparityPx) > 1e-9) {
+  disparity["altitude_m"] = s.planner.disparityPx > 0.0
+                                ? json(aligner_.altitudeForDisparity(s.planner.disparityPx))
+                                : json(nullptr);
+  if (requestedPx_ && std::fabs(*requestedPx_ - s.planner.disparityPx) > 1e-9) {
     disparity["pending_px"] = *requestedPx_;  // maps being rebuilt
   }
   // Disparity tracking (disparity mode auto); camera 1's tracker.
   disparity["tracker"] =
-      s.tracker.enabled
-          ? json{{"every_n_frames", s.tracker.everyNFrames},
-                 {"measurements", s.tracker.measurements},
-                 {"valid", s.tracker.valid},
-                 {"inliers", s.tracker.inliers},
-                 {"changes", s.tracker.changes},
-                 {"filter_ready", s.tracker.filterReady},
-                 {"filtered_px",
-                  s.tracker.filterReady ? json(s.tracker.filteredPx) : json(nullptr)},
-                 {"last_measured_px",
-                  s.tracker.valid > 0 ? json(s.tracker.lastMeasuredPx) : json(nullptr)},
-                 {"ground_tiles", s.tracker.lastGroundTiles},
-                 {"requested_px", s.tracker.requestedPx},
-                 {"swap_latency_ms", s.tracker.swapLatencyMs},
-                 {"cost_ms", percentiles(s.tracker.cost)}}
-          : json(nullptr);
+      s.tracking ? json{{"every_n_frames", s.trackEveryNFrames},
+                        {"measurements", s.planner.measurements},
+                        {"valid", s.planner.valid},
+                        {"inliers", s.planner.inliers},
+                        {"changes", s.planner.changes},
+                        {"filter_ready", s.planner.filterReady},
+                        {"filtered_px",
+                         s.planner.filterReady ? json(s.planner.filteredPx) : json(nullptr)},
+                        {"last_measured_px",
+                         s.planner.valid > 0 ? json(s.planner.lastMeasuredPx) : json(nullptr)},
+                        {"ground_tiles", s.planner.lastGroundTiles},
+                        {"requested_px", s.planner.requestedPx},
+                        {"swap_latency_ms", s.planner.swapLatencyMs},
+                        {"cost_ms", percentiles(s.planner.cost)}}
+                 : json(nullptr);
   // Per-set SSIM over the valid overlap: the rolling summary (null: disabled).
   json quality(nullptr);
   if (s.quality.enabled) {
@@ -391,11 +392,11 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
   }
   json storage{{"session", s.sessionDir},
                {"recording", s.recordingPaused ? "paused" : "on"},
-               {"sets_written", s.setsWritten},
-               {"sets_not_stored", s.setsNotStored},
-               {"bytes_written", s.bytesWritten},
+               {"sets_written", s.write.written.load()},
+               {"sets_not_stored", s.write.notStored.load()},
+               {"bytes_written", s.write.bytesWritten.load()},
                {"free_bytes", d.freeBytes ? json(*d.freeBytes) : json(nullptr)},
-               {"write_errors", s.writeErrors},
+               {"write_errors", s.write.writeErrors.load()},
                {"last_error", s.lastStorageError}};
 
   json trigger(nullptr);
@@ -415,12 +416,12 @@ nlohmann::json PipelineHealth::document(std::int64_t nowNs) {
               {"pairs",
                {{"made", s.setsPaired},
                 {"unmatched", unmatched},
-                {"aligned", s.setsAligned},
-                {"dropped_no_buffer", s.setsDroppedNoAlignedBuffer},
+                {"aligned", s.align.aligned.load()},
+                {"dropped_no_buffer", s.align.droppedNoAlignedBuffer.load()},
                 {"last_age_s", seconds(a.stalledNs)}}},
               {"queues", std::move(queues)},
-              {"align_ms", percentiles(s.alignTime)},
-              {"latency_ms", percentiles(s.latency)},
+              {"align_ms", percentiles(s.align.time.summary())},
+              {"latency_ms", percentiles(s.write.latency.summary())},
               {"disparity", std::move(disparity)},
               {"quality", std::move(quality)},
               {"storage", std::move(storage)},
@@ -437,7 +438,7 @@ std::string PipelineHealth::summaryLine(std::int64_t nowNs) {
   if (d.assessment.reasons.size() > 1) {
     line += " (+" + std::to_string(d.assessment.reasons.size() - 1) + " more)";
   }
-  line += " | " + std::to_string(s.setsWritten) + " sets written";
+  line += " | " + std::to_string(s.write.written.load()) + " sets written";
   if (s.recordingPaused) line += " (recording paused)";
   if (d.base != nullptr && !s.cameras.empty()) {
     line += ", " +
@@ -446,7 +447,8 @@ std::string PipelineHealth::summaryLine(std::int64_t nowNs) {
                   1) +
             " Hz";
   }
-  line += " | d " + fixed(s.disparityPx, 2) + " px (" + toString(s.disparitySource) + ")";
+  line += " | d " + fixed(s.planner.disparityPx, 2) + " px (" +
+          toString(s.planner.disparitySource) + ")";
   if (d.freeBytes) line += " | " + bytesText(static_cast<double>(*d.freeBytes)) + " free";
   return line;
 }
@@ -538,16 +540,18 @@ std::vector<std::string> PipelineHealth::problemsSince(ProblemMark& mark, std::i
     }
     mark.cameras[i] = now;
   }
-  if (s.setsDroppedNoAlignedBuffer > mark.setsNoBuffer && intervalNs > 0) {
-    lines.push_back("align: " + std::to_string(s.setsDroppedNoAlignedBuffer - mark.setsNoBuffer) +
+  const std::uint64_t noBuffer = s.align.droppedNoAlignedBuffer.load();
+  const std::uint64_t writeErrors = s.write.writeErrors.load();
+  if (noBuffer > mark.setsNoBuffer && intervalNs > 0) {
+    lines.push_back("align: " + std::to_string(noBuffer - mark.setsNoBuffer) +
                     " frame sets dropped (no free aligned buffer)" + during);
   }
-  if (s.writeErrors > mark.writeErrors && intervalNs > 0) {
-    lines.push_back("storage: " + std::to_string(s.writeErrors - mark.writeErrors) +
-                    " write errors" + during + "; last: " + s.lastStorageError);
+  if (writeErrors > mark.writeErrors && intervalNs > 0) {
+    lines.push_back("storage: " + std::to_string(writeErrors - mark.writeErrors) + " write errors" +
+                    during + "; last: " + s.lastStorageError);
   }
-  mark.setsNoBuffer = s.setsDroppedNoAlignedBuffer;
-  mark.writeErrors = s.writeErrors;
+  mark.setsNoBuffer = noBuffer;
+  mark.writeErrors = writeErrors;
   return lines;
 }
 

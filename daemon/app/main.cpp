@@ -277,8 +277,8 @@ int main(int argc, char** argv) {
       request.disparity.altitudeM = altitude;
     }
     quality.enabled = !noQuality;
-    request.pipeline.quality = quality;
-    request.pipeline.tracker = tracker;
+    request.pipeline.alignment.quality = quality;
+    request.pipeline.alignment.tracker = tracker;
     // A recorded flight loses nothing: the replay waits for the pipeline;
     // `--overflow drop_newest` makes it behave as live cameras (a fast replay would
     // then end at the first full pool, so that needs a paced one).
@@ -287,11 +287,11 @@ int main(int argc, char** argv) {
                    "alignd replay: --overflow drop_newest needs a paced replay, not --fast\n");
       return kExitUsage;
     }
-    request.pipeline.overflow =
+    request.pipeline.plumbing.overflow =
         overflow == "drop_newest" ? OverflowPolicy::kDropNewest : OverflowPolicy::kBlock;
-    request.pipeline.injectWriteDelayMs = writeDelayMs;
-    request.pipeline.remapper = remapper;
-    request.pipeline.workerThreads = workerThreads;
+    request.pipeline.faults.writeDelayMs = writeDelayMs;
+    request.pipeline.alignment.remapper = remapper;
+    request.pipeline.plumbing.workerThreads = workerThreads;
     request.align.mode = alignMode == "reference" ? AlignMode::kReference : AlignMode::kRectified;
     request.align.referencePassthroughMaxPx = passthroughPx;
     request.storage.root = outDir;

@@ -77,9 +77,9 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
   std::printf("session: %s\n", s.sessionDir.c_str());
   std::printf("sets: %llu paired, %llu aligned, %llu written, %llu not stored\n",
               static_cast<unsigned long long>(s.setsPaired),
-              static_cast<unsigned long long>(s.setsAligned),
-              static_cast<unsigned long long>(s.setsWritten),
-              static_cast<unsigned long long>(s.setsNotStored));
+              static_cast<unsigned long long>(s.align.aligned.load()),
+              static_cast<unsigned long long>(s.write.written.load()),
+              static_cast<unsigned long long>(s.write.notStored.load()));
   for (std::size_t c = 0; c < s.cameras.size(); ++c) {
     const auto& cam = s.cameras[c];
     // The pipeline's drops, then the source's own (never delivered): together
@@ -108,11 +108,13 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
                 q.counters.capacity);
   }
   std::printf("align: %llu set(s) dropped (no free aligned buffer)\n",
-              static_cast<unsigned long long>(s.setsDroppedNoAlignedBuffer));
-  std::printf("disparity: %.3f px (%s; %.1f m above flat ground)\n", s.disparityPx,
-              toString(s.disparitySource), aligner.altitudeForDisparity(s.disparityPx));
-  std::printf("align time per set: mean %.2f ms, p50 %.2f ms, p99 %.2f ms\n", s.alignTime.meanMs,
-              s.alignTime.p50Ms, s.alignTime.p99Ms);
+              static_cast<unsigned long long>(s.align.droppedNoAlignedBuffer.load()));
+  std::printf("disparity: %.3f px (%s; %.1f m above flat ground)\n", s.planner.disparityPx,
+              toString(s.planner.disparitySource),
+              aligner.altitudeForDisparity(s.planner.disparityPx));
+  const LatencyWindow::Summary alignTime = s.align.time.summary();
+  std::printf("align time per set: mean %.2f ms, p50 %.2f ms, p99 %.2f ms\n", alignTime.meanMs,
+              alignTime.p50Ms, alignTime.p99Ms);
   if (s.quality.enabled) {
     std::printf(
         "quality: SSIM (1/%d scale) last %.4f, mean %.4f, min %.4f over %d set(s); %llu flagged "
@@ -121,25 +123,27 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
         s.quality.stats.windowCount, static_cast<unsigned long long>(s.quality.stats.flagged),
         s.quality.flagBelow, s.quality.cost.meanMs, s.quality.cost.p99Ms);
   }
-  if (s.tracker.enabled) {
+  if (s.tracking) {
     std::printf(
         "tracker: %llu measurement(s), %llu valid, %llu inlier(s), %llu change(s); filtered %.3f "
         "px; cost per measured set mean %.2f ms, p99 %.2f ms\n",
-        static_cast<unsigned long long>(s.tracker.measurements),
-        static_cast<unsigned long long>(s.tracker.valid),
-        static_cast<unsigned long long>(s.tracker.inliers),
-        static_cast<unsigned long long>(s.tracker.changes), s.tracker.filteredPx,
-        s.tracker.cost.meanMs, s.tracker.cost.p99Ms);
+        static_cast<unsigned long long>(s.planner.measurements),
+        static_cast<unsigned long long>(s.planner.valid),
+        static_cast<unsigned long long>(s.planner.inliers),
+        static_cast<unsigned long long>(s.planner.changes), s.planner.filteredPx,
+        s.planner.cost.meanMs, s.planner.cost.p99Ms);
   }
-  std::printf("capture to written: p50 %.1f ms, p99 %.1f ms\n", s.latency.p50Ms, s.latency.p99Ms);
-  if (s.storageFullEvents > 0 || s.storageState == StorageState::kFull) {
+  const WriteStats& w = s.write;
+  const LatencyWindow::Summary latency = w.latency.summary();
+  std::printf("capture to written: p50 %.1f ms, p99 %.1f ms\n", latency.p50Ms, latency.p99Ms);
+  if (w.fullEvents.load() > 0 || w.state.load() == StorageState::kFull) {
     std::printf("storage: full %llu time(s), now %s; %llu MiB free\n",
-                static_cast<unsigned long long>(s.storageFullEvents), toString(s.storageState),
-                static_cast<unsigned long long>(s.freeBytes >> 20));
+                static_cast<unsigned long long>(w.fullEvents.load()), toString(w.state.load()),
+                static_cast<unsigned long long>(w.freeBytes.load() >> 20));
   }
-  if (s.writeErrors > 0) {
+  if (w.writeErrors.load() > 0) {
     std::printf("storage: %llu write errors, last: %s\n",
-                static_cast<unsigned long long>(s.writeErrors), s.lastStorageError.c_str());
+                static_cast<unsigned long long>(w.writeErrors.load()), s.lastStorageError.c_str());
   }
   std::fflush(stdout);
 }
@@ -148,7 +152,8 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
 
 int runAlignment(RunRequest request) {
 #if !defined(__SANITIZE_THREAD__)  // under TSan main() keeps OpenCV on the calling thread
-  cv::setNumThreads(request.pipeline.workerThreads == 0 ? -1 : request.pipeline.workerThreads);
+  cv::setNumThreads(
+      request.pipeline.plumbing.workerThreads == 0 ? -1 : request.pipeline.plumbing.workerThreads);
   spdlog::info("OpenCV worker threads: {}", cv::getNumThreads());
 #endif
   auto calibration = request.calibrationExtrinsics.empty()
@@ -218,12 +223,12 @@ int runAlignment(RunRequest request) {
     spdlog::info("altitude {} m -> disparity {:.3f} px", request.disparity.altitudeM, px);
   }
   if (request.disparity.mode == DisparityConfig::Mode::kAuto) {
-    request.pipeline.trackDisparity = true;
+    request.pipeline.alignment.trackDisparity = true;
     spdlog::info("disparity tracking: starting at {:.3f} px, measuring every {} set(s)", px,
-                 request.pipeline.tracker.everyNFrames);
+                 request.pipeline.alignment.tracker.everyNFrames);
   }
-  if (request.pipeline.quality.enabled) {
-    request.storage.ssimScale = request.pipeline.quality.downscale;
+  if (request.pipeline.alignment.quality.enabled) {
+    request.storage.ssimScale = request.pipeline.alignment.quality.downscale;
   }
   auto maps = aligner->buildMaps(px);
   request.storage.cameras = cameras;
@@ -289,7 +294,7 @@ int runAlignment(RunRequest request) {
                   outcome.message);
     return kExitRuntime;
   }
-  if (snap.writeErrors > 0) return kExitRuntime;
+  if (snap.write.writeErrors.load() > 0) return kExitRuntime;
   return kExitOk;
 }
 

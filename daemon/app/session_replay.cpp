@@ -33,11 +33,11 @@ Result<DisparitySource> parseDisparitySource(const std::string& text) {
 
 nlohmann::json alignmentRecord(const RunRequest& request, const RigAligner& aligner) {
   const StorageOptions& st = request.storage;
-  const QualityOptions& q = request.pipeline.quality;
+  const QualityOptions& q = request.pipeline.alignment.quality;
   nlohmann::json j;
   j["version"] = kAlignmentVersion;
   j["cameras"] = aligner.cameraCount();
-  j["remap"] = request.pipeline.remapper;
+  j["remap"] = request.pipeline.alignment.remapper;
   // The output geometry (RectifyOptions): the maps depend on it.
   j["align"] = {{"mode", request.align.mode == AlignMode::kReference ? "reference" : "rectified"},
                 {"alpha", request.align.alpha},
@@ -135,7 +135,7 @@ Result<RunRequest> sessionReplayRequest(const SessionReplayArgs& args) {
     request.storage.tiffCodec = codec.value();
     request.storage.pngLevel = align.at("png_level").get<int>();
     request.storage.tiffLevel = align.at("tiff_level").get<int>();
-    request.pipeline.remapper = align.at("remap").get<std::string>();
+    request.pipeline.alignment.remapper = align.at("remap").get<std::string>();
     const auto& geometry = align.at("align");
     const std::string mode = geometry.at("mode").get<std::string>();
     if (mode != "rectified" && mode != "reference") {
@@ -146,11 +146,11 @@ Result<RunRequest> sessionReplayRequest(const SessionReplayArgs& args) {
     request.align.alpha = geometry.at("alpha").get<double>();
     request.align.referencePassthroughMaxPx = geometry.at("reference_passthrough_px").get<double>();
     const auto& q = align.at("quality");
-    request.pipeline.quality.enabled = q.at("enabled").get<bool>();
-    request.pipeline.quality.downscale = q.at("downscale").get<int>();
-    request.pipeline.quality.dataRange = q.at("data_range").get<double>();
-    request.pipeline.quality.summaryWindow = q.at("summary_window").get<int>();
-    request.pipeline.quality.flagBelow = q.at("flag_below").get<double>();
+    request.pipeline.alignment.quality.enabled = q.at("enabled").get<bool>();
+    request.pipeline.alignment.quality.downscale = q.at("downscale").get<int>();
+    request.pipeline.alignment.quality.dataRange = q.at("data_range").get<double>();
+    request.pipeline.alignment.quality.summaryWindow = q.at("summary_window").get<int>();
+    request.pipeline.alignment.quality.flagBelow = q.at("flag_below").get<double>();
     const auto& size = align.at("output_size");
     const cv::Size recordedSize(size.at(0).get<int>(), size.at(1).get<int>());
     // The calibration copy must give the recorded geometry.
@@ -188,7 +188,8 @@ Result<RunRequest> sessionReplayRequest(const SessionReplayArgs& args) {
       return Status::error(where + ": index row of set " + std::to_string(row.seq) + ": " +
                            source.message());
     }
-    request.pipeline.recordedSets.push_back({row.seq, *row.disparityExact, source.value()});
+    request.pipeline.realignment.recordedSets.push_back(
+        {row.seq, *row.disparityExact, source.value()});
     for (std::size_t c = 0; c < cameras; ++c) {
       const fs::path f = dir / row.rawFiles[c];
       if (!fs::is_regular_file(f, ec)) {
@@ -220,11 +221,11 @@ Result<RunRequest> sessionReplayRequest(const SessionReplayArgs& args) {
     request.sources.push_back(std::make_unique<ReplaySource>(std::move(o)));
   }
   // The recorded sets pair again exactly: no tolerance wider than they need.
-  request.pipeline.pairingToleranceNs = std::max<std::int64_t>(spread, 1);
-  request.pipeline.overflow = OverflowPolicy::kBlock;
-  request.pipeline.trackDisparity = false;
+  request.pipeline.plumbing.pairingToleranceNs = std::max<std::int64_t>(spread, 1);
+  request.pipeline.plumbing.overflow = OverflowPolicy::kBlock;
+  request.pipeline.alignment.trackDisparity = false;
   request.disparity.mode = DisparityConfig::Mode::kFixed;
-  request.disparity.px = request.pipeline.recordedSets.front().disparityPx;
+  request.disparity.px = request.pipeline.realignment.recordedSets.front().disparityPx;
   request.storage.root = args.out;
   request.storage.rawEnabled = args.storeRaw;
   request.storage.rawFormat = request.storage.format;

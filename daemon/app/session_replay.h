@@ -11,7 +11,7 @@
 //   provenance.json          "alignment": remap kernel, output format and its
 //                            options, output size, quality options
 // The re-alignment replays the raw frames in index order through the same
-// ReplaySource and Pipeline as any replay, with PipelineOptions::recordedSets
+// ReplaySource and Pipeline as any replay, with RealignmentMode::recordedSets
 // giving each set its recorded seq and disparity (maps rebuilt per distinct
 // value), and writes a new session under OUT whose aligned files equal the
 // recorded ones byte for byte (same build, same kernel).

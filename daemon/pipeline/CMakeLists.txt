@@ -24,5 +24,5 @@ alignd_set_warnings(alignd_planner)
 
 add_library(alignd_pipeline STATIC capture_sink.cpp pipeline.cpp set_quality.cpp)
 add_library(alignd::pipeline ALIAS alignd_pipeline)
-target_link_libraries(alignd_pipeline PUBLIC alignd::source_api alignd::pairing alignd::planner alignd::align alignd::tracking alignd::storage spdlog::spdlog)
+target_link_libraries(alignd_pipeline PUBLIC alignd::source_api alignd::pairing alignd::planner alignd::align alignd::tracking alignd::storage alignd::faults spdlog::spdlog)
 alignd_set_warnings(alignd_pipeline)

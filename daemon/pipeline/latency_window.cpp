@@ -4,6 +4,19 @@
 
 namespace alignd {
 
+LatencyWindow& LatencyWindow::operator=(const LatencyWindow& other) {
+  if (this == &other) return *this;
+  // The count last (acquire/release): a reader of the copy sees slots at least
+  // as new as the count says.
+  const auto count = other.count_.load(std::memory_order_acquire);
+  for (std::size_t i = 0; i < kSize; ++i) {
+    slots_[i].store(other.slots_[i].load(std::memory_order_relaxed), std::memory_order_relaxed);
+  }
+  sum_.store(other.sum_.load(std::memory_order_relaxed), std::memory_order_relaxed);
+  count_.store(count, std::memory_order_release);
+  return *this;
+}
+
 LatencyWindow::Summary LatencyWindow::summary() const {
   Summary s;
   s.count = count_.load(std::memory_order_acquire);

@@ -11,10 +11,15 @@ namespace alignd {
 //
 // Thread safety: one writer thread calls add(); any thread may call
 // percentiles(), which reads a possibly slightly torn but always valid window
-// (each slot is an atomic).
+// (each slot is an atomic). A copy is such a read, slot by slot: a stage's
+// statistics struct holds its window and copies as a whole (RelaxedValue).
 class LatencyWindow {
  public:
   static constexpr std::size_t kSize = 512;
+
+  LatencyWindow() = default;
+  LatencyWindow(const LatencyWindow& other) { *this = other; }
+  LatencyWindow& operator=(const LatencyWindow& other);
 
   void add(std::int64_t ns) {
     const auto i = count_.load(std::memory_order_relaxed);

@@ -23,7 +23,7 @@ class Pipeline::PairingStage final : public PairingOutput {
   explicit PairingStage(Pipeline& pipeline) : p_(pipeline) {}
 
   void onSet(const FrameSet& set) override {
-    p_.setsPaired_.fetch_add(1, std::memory_order_relaxed);
+    p_.setsPaired_.add(1);
     if (p_.pairQueue_->push(set) != SpscQueue<FrameSet>::PushResult::kPushed) {
       for (int c = 0; c < set.cameras; ++c) p_.sinks_[c]->release(set.frames[c]);
     }
@@ -33,6 +33,17 @@ class Pipeline::PairingStage final : public PairingOutput {
     p_.sinks_[c]->stats().unmatched.fetch_add(1, std::memory_order_relaxed);
     p_.sinks_[c]->release(frame);
   }
+
+ private:
+  Pipeline& p_;
+};
+
+// The write stage's SetWriter at the bottom of its decorators: whichever
+// session is open (`session new` switches it on the writer thread).
+class Pipeline::CurrentSession final : public SetWriter {
+ public:
+  explicit CurrentSession(Pipeline& pipeline) : p_(pipeline) {}
+  Status write(const SetItem& item) override { return p_.session_->write(item); }
 
  private:
   Pipeline& p_;
@@ -74,11 +85,12 @@ Status Pipeline::start() {
                            "): image size/depth differs from camera 0");
     }
   }
-  if (options_.quality.enabled) {
-    if (Status s = validateQualityOptions(options_.quality); !s) return s;
+  if (options_.alignment.quality.enabled) {
+    if (Status s = validateQualityOptions(options_.alignment.quality); !s) return s;
   }
-  PlannerOptions plannerOptions{options_.remapper, options_.trackDisparity, options_.tracker,
-                                options_.recordedSets};
+  const AlignmentSettings& alignment = options_.alignment;
+  PlannerOptions plannerOptions{alignment.remapper, alignment.trackDisparity, alignment.tracker,
+                                options_.realignment.recordedSets};
   auto planner =
       DisparityPlanner::create(std::move(plannerOptions), aligner_, std::move(initialMaps_),
                                initialSource_, aligner_.outputSize(), type);
@@ -89,14 +101,16 @@ Status Pipeline::start() {
   for (const auto& src : sources_) period = std::max(period, src->framePeriodNs());
   if (period <= 0) period = 200'000'000;  // 5 FPS
   pairing_.cameras = cameras_;
-  pairing_.toleranceNs = options_.pairingToleranceNs > 0 ? options_.pairingToleranceNs : period / 4;
-  if (options_.overflow == OverflowPolicy::kDropNewest) {
-    pairing_.maxWaitNs = options_.pairingMaxWaitNs > 0 ? options_.pairingMaxWaitNs : 2 * period;
+  const PipelinePlumbing& plumbing = options_.plumbing;
+  pairing_.toleranceNs = plumbing.pairingToleranceNs > 0 ? plumbing.pairingToleranceNs : period / 4;
+  if (plumbing.overflow == OverflowPolicy::kDropNewest) {
+    pairing_.maxWaitNs = plumbing.pairingMaxWaitNs > 0 ? plumbing.pairingMaxWaitNs : 2 * period;
   }
 
   auto session = SessionWriter::open(storageOptions_);
   if (!session) return session.status();
   session_ = std::move(session).value();
+  setWriter_ = withFaults(options_.faults, std::make_unique<CurrentSession>(*this));
   {
     std::lock_guard lock(sessionInfoMutex_);
     sessionDir_ = session_->sessionDir().string();
@@ -126,29 +140,27 @@ Status Pipeline::start() {
 // Allocates (and pre-faults) everything the frame path uses, once.
 Status Pipeline::allocateFramePath(cv::Size rawSize, int type) {
   const cv::Size outSize = aligner_.outputSize();
+  const PipelinePlumbing& p = options_.plumbing;
   for (int c = 0; c < cameras_; ++c) {
     // storage.raw: each aligned set keeps its raw frames until written, so the
     // capture side keeps its own rawFramesPerCamera on top of those.
     const std::size_t rawFrames =
-        options_.rawFramesPerCamera + (storageOptions_.rawEnabled ? options_.alignedSets : 0);
+        p.rawFramesPerCamera + (storageOptions_.rawEnabled ? p.alignedSets : 0);
     rawPools_.push_back(std::make_unique<FramePool>(rawFrames, rawSize, type));
-    alignedPools_.push_back(std::make_unique<FramePool>(options_.alignedSets, outSize, type));
+    alignedPools_.push_back(std::make_unique<FramePool>(p.alignedSets, outSize, type));
     captureQueues_.push_back(
-        std::make_unique<SpscQueue<Frame*>>(options_.queueDepth, options_.overflow, &pairingWake_));
+        std::make_unique<SpscQueue<Frame*>>(p.queueDepth, p.overflow, &pairingWake_));
     sinks_.push_back(std::make_unique<CaptureSink>(
-        c, *rawPools_.back(), *captureQueues_.back(), options_.overflow, stopRequested_,
+        c, *rawPools_.back(), *captureQueues_.back(), p.overflow, stopRequested_,
         [this](int camera, const std::string& reason, bool error) {
           onSourceEnded(camera, reason, error);
         }));
   }
-  pairQueue_ =
-      std::make_unique<SpscQueue<FrameSet>>(options_.queueDepth, options_.overflow, &alignWake_);
-  qualityQueue_ =
-      std::make_unique<SpscQueue<SetItem>>(options_.queueDepth, options_.overflow, &qualityWake_);
-  writeQueue_ =
-      std::make_unique<SpscQueue<SetItem>>(options_.queueDepth, options_.overflow, &writerWake_);
+  pairQueue_ = std::make_unique<SpscQueue<FrameSet>>(p.queueDepth, p.overflow, &alignWake_);
+  qualityQueue_ = std::make_unique<SpscQueue<SetItem>>(p.queueDepth, p.overflow, &qualityWake_);
+  writeQueue_ = std::make_unique<SpscQueue<SetItem>>(p.queueDepth, p.overflow, &writerWake_);
   // Quality meters sized for the aligned images once: measuring allocates nothing.
-  auto quality = SetQuality::create(options_.quality, cameras_, outSize, type);
+  auto quality = SetQuality::create(options_.alignment.quality, cameras_, outSize, type);
   if (!quality) return quality.status();
   quality_ = std::move(quality).value();
   return Status::ok();
@@ -245,7 +257,7 @@ bool Pipeline::acquireAligned(int cameras, std::array<Frame*, kMaxCameras>& out)
     for (;;) {
       const auto seenFree = alignedFreed_.epoch();
       out[c] = alignedPools_[c]->tryAcquire();
-      if (out[c] != nullptr || options_.overflow == OverflowPolicy::kDropNewest) break;
+      if (out[c] != nullptr || options_.plumbing.overflow == OverflowPolicy::kDropNewest) break;
       alignedFreed_.waitFor(seenFree, 20ms);
     }
     if (out[c] == nullptr) {
@@ -256,16 +268,15 @@ bool Pipeline::acquireAligned(int cameras, std::array<Frame*, kMaxCameras>& out)
   return true;
 }
 
+// The align stage, per set: plan, aligned buffers, remap, record, forward.
 void Pipeline::alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out) {
   SetItem item;
-  std::string why;
-  if (!planner_->plan(raw, item.plan, &why)) {
-    failRun(why);
+  if (!planSet(raw, item.plan)) {
     releaseRaw(raw);
     return;
   }
   if (!acquireAligned(raw.cameras, out)) {
-    setsNoAlignedBuffer_.fetch_add(1, std::memory_order_relaxed);
+    alignStats_.droppedNoAlignedBuffer.add(1);
     releaseRaw(raw);
     return;
   }
@@ -290,16 +301,27 @@ void Pipeline::alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out) {
   } else {
     releaseRaw(raw);
   }
-  alignTime_.add(t1 - t0);
-  setsAligned_.fetch_add(1, std::memory_order_relaxed);
+  alignStats_.time.add(t1 - t0);
+  alignStats_.aligned.add(1);
   forward(*qualityQueue_, std::move(item));
+}
+
+// The align stage's plan step, before any remap of the set: the planner's
+// decision (maps, disparity on top, its source), passed through as it is. A
+// measurement on this very set that adjusts its plan (zero-lag disparity:
+// plan.offsetPx) belongs here. False: the run fails (why is logged).
+bool Pipeline::planSet(FrameSet& raw, SetPlan& plan) {
+  std::string why;
+  if (planner_->plan(raw, plan, &why)) return true;
+  failRun(why);
+  return false;
 }
 
 void Pipeline::forward(SpscQueue<SetItem>& queue, SetItem&& item) {
   const FrameSet aligned = item.aligned;
   const FrameSet raw = item.raw;
   if (queue.push(std::move(item)) != SpscQueue<SetItem>::PushResult::kPushed) {
-    setsNotStored_.fetch_add(1, std::memory_order_relaxed);
+    writeStats_.notStored.add(1);
     releaseAligned(aligned);
     releaseRaw(raw);
   }
@@ -342,11 +364,8 @@ void Pipeline::writerLoop() {
   runStage(*writeQueue_, writerWake_, qualityDone_, [&](SetItem& item) {
     if (newSessionRequested_.exchange(false)) switchSession();
     if (paused_.load(std::memory_order_relaxed)) {
-      setsNotStored_.fetch_add(1, std::memory_order_relaxed);
+      writeStats_.notStored.add(1);
     } else {
-      if (options_.injectWriteDelayMs > 0) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(options_.injectWriteDelayMs));
-      }
       writeSet(item);
     }
     releaseAligned(item.aligned);
@@ -375,20 +394,21 @@ void Pipeline::switchSession() {
 
 void Pipeline::writeSet(const SetItem& item) {
   const StorageCounters before = session_->counters();
-  Status s = session_->write(item);
+  Status s = setWriter_->write(item);
   const StorageCounters& after = session_->counters();
   // Deltas: the writer's counters start again with each session.
-  bytesWritten_.fetch_add(after.bytesWritten - before.bytesWritten, std::memory_order_relaxed);
-  writeErrors_.fetch_add(after.writeErrors - before.writeErrors, std::memory_order_relaxed);
-  fullEvents_.fetch_add(after.fullEvents - before.fullEvents, std::memory_order_relaxed);
-  freeBytes_.store(after.freeBytes, std::memory_order_relaxed);
-  storageState_.store(static_cast<int>(session_->state()), std::memory_order_relaxed);
+  WriteStats& w = writeStats_;
+  w.bytesWritten.add(after.bytesWritten - before.bytesWritten);
+  w.writeErrors.add(after.writeErrors - before.writeErrors);
+  w.fullEvents.add(after.fullEvents - before.fullEvents);
+  w.freeBytes.set(after.freeBytes);
+  w.state.set(session_->state());
   if (s) {
-    setsWritten_.fetch_add(1, std::memory_order_relaxed);
-    latency_.add(monotonicNs() - item.aligned.firstReceiptMonoNs);
+    w.written.add(1);
+    w.latency.add(monotonicNs() - item.aligned.firstReceiptMonoNs);
     return;
   }
-  setsNotStored_.fetch_add(1, std::memory_order_relaxed);
+  w.notStored.add(1);
   ++errorsSinceLog_;
   const std::int64_t now = monotonicNs();
   // One line per interval with a count, never one line per frame.
@@ -440,43 +460,25 @@ PipelineSnapshot Pipeline::snapshot() const {
   if (pairQueue_) s.queues.push_back({"pairing->align", pairQueue_->counters()});
   if (qualityQueue_) s.queues.push_back({"align->quality", qualityQueue_->counters()});
   if (writeQueue_) s.queues.push_back({"quality->write", writeQueue_->counters()});
-  s.setsPaired = setsPaired_.load(std::memory_order_relaxed);
-  s.setsAligned = setsAligned_.load(std::memory_order_relaxed);
-  s.setsDroppedNoAlignedBuffer = setsNoAlignedBuffer_.load(std::memory_order_relaxed);
-  s.setsWritten = setsWritten_.load(std::memory_order_relaxed);
-  s.setsNotStored = setsNotStored_.load(std::memory_order_relaxed);
-  s.writeErrors = writeErrors_.load(std::memory_order_relaxed);
-  s.bytesWritten = bytesWritten_.load(std::memory_order_relaxed);
-  s.storageState = static_cast<StorageState>(storageState_.load(std::memory_order_relaxed));
-  s.storageFullEvents = fullEvents_.load(std::memory_order_relaxed);
-  s.freeBytes = freeBytes_.load(std::memory_order_relaxed);
+  s.setsPaired = setsPaired_.load();
+  s.align = alignStats_;
+  if (quality_) s.quality = quality_->stats();
+  s.quality.enabled = options_.alignment.quality.enabled;
+  s.write = writeStats_;
   s.recordingPaused = paused_.load(std::memory_order_relaxed);
   {
     std::lock_guard lock(sessionInfoMutex_);
     s.sessionDir = sessionDir_;
     s.lastStorageError = lastStorageError_;
   }
-  const PlannerStats plan = planner_ ? planner_->stats() : PlannerStats{};
-  s.disparityPx = planner_ ? plan.disparityPx : initialDisparityPx_;
-  s.disparitySource = planner_ ? plan.disparitySource : initialSource_;
-  s.mapSwaps = plan.mapSwaps;
-  s.alignTime = alignTime_.summary();
-  if (quality_) s.quality = quality_->stats();
-  s.quality.enabled = options_.quality.enabled;
-  s.tracker.enabled = options_.trackDisparity;
-  s.tracker.everyNFrames = options_.tracker.everyNFrames;
-  s.tracker.measurements = plan.measurements;
-  s.tracker.valid = plan.valid;
-  s.tracker.inliers = plan.inliers;
-  s.tracker.changes = plan.changes;
-  s.tracker.filterReady = plan.filterReady;
-  s.tracker.filteredPx = plan.filteredPx;
-  s.tracker.lastMeasuredPx = plan.lastMeasuredPx;
-  s.tracker.lastGroundTiles = plan.lastGroundTiles;
-  s.tracker.requestedPx = plan.requestedPx;
-  s.tracker.swapLatencyMs = plan.swapLatencyMs;
-  s.tracker.cost = plan.cost;
-  s.latency = latency_.summary();
+  if (planner_) {
+    s.planner = planner_->stats();
+  } else {
+    s.planner.disparityPx = initialDisparityPx_;
+    s.planner.disparitySource = initialSource_;
+  }
+  s.tracking = options_.alignment.trackDisparity;
+  s.trackEveryNFrames = options_.alignment.tracker.everyNFrames;
   s.startedMonoNs = startedMonoNs_;
   return s;
 }

@@ -21,17 +21,21 @@
 #include "daemon/core/spsc_queue.h"
 #include "daemon/core/status.h"
 #include "daemon/core/wakeup.h"
+#include "daemon/faults/fault_injection.h"
 #include "daemon/pipeline/capture_sink.h"
 #include "daemon/pipeline/frame_pairer.h"
 #include "daemon/pipeline/frame_source.h"
 #include "daemon/pipeline/latency_window.h"
 #include "daemon/pipeline/planner/disparity_planner.h"
 #include "daemon/pipeline/set_quality.h"
+#include "daemon/pipeline/stage_stats.h"
 #include "daemon/storage/session_writer.h"
 
 namespace alignd {
 
-struct PipelineOptions {
+// How the frame path is built: pools, queues and their overflow policy,
+// pairing, threads. Nothing here changes what a set becomes.
+struct PipelinePlumbing {
   // Raw frames per camera in the pool (capture -> pairing -> align).
   std::size_t rawFramesPerCamera = 8;
   // Aligned frame sets in the pool (align -> write).
@@ -41,9 +45,6 @@ struct PipelineOptions {
   // kDropNewest for live cameras (capture never stalls), kBlock for a replay
   // as fast as possible (nothing is dropped, the replay waits).
   OverflowPolicy overflow = OverflowPolicy::kDropNewest;
-  // The remap kernel behind every map: "fast" (SIMD, the same result as
-  // cv::remap, see daemon/remap) or "opencv" (cv::remap itself).
-  std::string remapper = "fast";
   // Threads of OpenCV's worker pool (cv::setNumThreads, process-wide: the
   // remaps, map building, the tracker). 1: every stage runs its work on its own
   // thread, which costs the least CPU per set and keeps the real-time placement
@@ -54,6 +55,13 @@ struct PipelineOptions {
   std::int64_t pairingToleranceNs = 0;
   // How long a frame waits for its partners (live mode); 0 = two frame periods.
   std::int64_t pairingMaxWaitNs = 0;
+};
+
+// How each set is aligned and measured.
+struct AlignmentSettings {
+  // The remap kernel behind every map: "fast" (SIMD, the same result as
+  // cv::remap, see daemon/remap) or "opencv" (cv::remap itself).
+  std::string remapper = "fast";
   // Disparity tracking (`disparity.mode: auto`): on every tracker.everyNFrames-th
   // set the quality thread measures the ground disparity of each other camera
   // against the reference from the aligned images and, when the filtered value
@@ -66,18 +74,23 @@ struct PipelineOptions {
   // valid overlap (the minimum over the cameras), on the quality thread; written
   // to the index and summarised for health. quality.enabled = false: none.
   QualityOptions quality;
-  // Re-alignment of a recorded session (`alignd replay --session`): one entry per
-  // set, in the order the sources deliver them (set k is frame k of every
-  // source). Set k keeps the recorded seq and is aligned with maps for exactly
-  // the recorded disparity, built ahead by the planner's map builder (the align
-  // thread waits for them: an offline run, no camera to stall). Empty: live
-  // disparity handling. Excludes trackDisparity.
-  using RecordedSet = alignd::RecordedSet;
+};
+
+// Re-alignment of a recorded session (`alignd replay --session`): one entry per
+// set, in the order the sources deliver them (set k is frame k of every
+// source). Set k keeps the recorded seq and is aligned with maps for exactly
+// the recorded disparity, built ahead by the planner's map builder (the align
+// thread waits for them: an offline run, no camera to stall). Empty: live
+// disparity handling. Excludes AlignmentSettings::trackDisparity.
+struct RealignmentMode {
   std::vector<RecordedSet> recordedSets;
-  // Fault injection (`alignd replay --inject-write-delay-ms`): the writer
-  // thread sleeps this long before each set, standing in for a slow storage
-  // device in the overload tests. 0 (always in service): none.
-  int injectWriteDelayMs = 0;
+};
+
+struct PipelineOptions {
+  PipelinePlumbing plumbing;
+  AlignmentSettings alignment;
+  RealignmentMode realignment;
+  FaultInjection faults;  // the tests' (daemon/faults); none in service
 };
 
 // Why a run ended.
@@ -108,44 +121,17 @@ struct PipelineSnapshot {
   std::vector<Camera> cameras;
   std::vector<Queue> queues;
   std::uint64_t setsPaired = 0;
-  std::uint64_t setsAligned = 0;
-  std::uint64_t setsDroppedNoAlignedBuffer = 0;
-  std::uint64_t setsWritten = 0;
-  std::uint64_t setsNotStored = 0;  // paused or failed writes
-  std::uint64_t writeErrors = 0;
-  std::uint64_t bytesWritten = 0;
-  StorageState storageState = StorageState::kWriting;  // kFull: sets are counted, not stored
-  std::uint64_t storageFullEvents = 0;
-  std::uint64_t freeBytes = 0;  // free for the writer at its last check
+  AlignStats align;
+  // Per-set quality (QualityOptions): the rolling summary of the set scores.
+  QualityStageStats quality;
+  WriteStats write;
   bool recordingPaused = false;
   std::string sessionDir;
   std::string lastStorageError;
-  double disparityPx = 0.0;
-  DisparitySource disparitySource = DisparitySource::kFixed;
-  std::uint64_t mapSwaps = 0;
-  LatencyWindow::Summary alignTime;
-  // Per-set quality (QualityOptions): the rolling summary of the set scores.
-  QualityStageStats quality;
-  // Disparity tracking (trackDisparity); figures of camera 1's tracker.
-  struct Tracker {
-    bool enabled = false;
-    int everyNFrames = 0;
-    std::uint64_t measurements = 0;  // update() calls (per camera pair)
-    std::uint64_t valid = 0;         // measurements with enough ground tiles
-    std::uint64_t inliers = 0;       // valid and kept by the time filter
-    std::uint64_t changes = 0;       // new disparities asked of the map builder
-    bool filterReady = false;
-    double filteredPx = 0.0;      // camera 1's filtered estimate (when filterReady)
-    double lastMeasuredPx = 0.0;  // camera 1's last valid measurement
-    int lastGroundTiles = 0;
-    double requestedPx = 0.0;  // the disparity last asked for
-    // Median time from a measured set to the first set aligned with the maps
-    // it asked for (the sets' own time; the tracker predicts this far), -1
-    // while none was seen.
-    double swapLatencyMs = -1.0;
-    LatencyWindow::Summary cost;  // quality-thread time per measured set
-  } tracker;
-  LatencyWindow::Summary latency;  // capture (host receive) -> all files written
+  // The disparity in use, its source, map swaps and camera 1's tracker.
+  PlannerStats planner;
+  bool tracking = false;  // disparity tracking (AlignmentSettings::trackDisparity)
+  int trackEveryNFrames = 0;
   std::int64_t startedMonoNs = 0;
 };
 
@@ -210,10 +196,12 @@ class Pipeline {
 
  private:
   class PairingStage;
+  class CurrentSession;
 
   void pairingLoop();
   void alignLoop();
   void alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out);
+  bool planSet(FrameSet& raw, SetPlan& plan);
   bool acquireAligned(int cameras, std::array<Frame*, kMaxCameras>& out);
   void qualityLoop();
   void writerLoop();
@@ -262,6 +250,8 @@ class Pipeline {
 
   // Storage (writer thread only, except the atomics).
   std::unique_ptr<SessionWriter> session_;
+  // What writeSet() writes to: the current session behind the faults injected.
+  std::unique_ptr<SetWriter> setWriter_;
   std::atomic<bool> paused_{false};
   std::atomic<bool> newSessionRequested_{false};
   mutable std::mutex sessionInfoMutex_;  // guards sessionDir_/lastStorageError_ (control path)
@@ -283,15 +273,12 @@ class Pipeline {
   RunOutcome outcome_;
   std::thread pairingThread_, alignThread_, qualityThread_, writerThread_;
 
-  // Counters.
-  std::atomic<std::uint64_t> setsPaired_{0}, setsAligned_{0}, setsNoAlignedBuffer_{0};
-  std::atomic<std::uint64_t> setsWritten_{0}, setsNotStored_{0}, writeErrors_{0}, bytesWritten_{0};
-  std::atomic<std::uint64_t> fullEvents_{0}, freeBytes_{0};
-  std::atomic<int> storageState_{0};
-  LatencyWindow alignTime_;
+  // Statistics, one struct per stage (stage_stats.h).
+  RelaxedValue<std::uint64_t> setsPaired_;
+  AlignStats alignStats_;
+  WriteStats writeStats_;
 
   std::unique_ptr<SetQuality> quality_;  // the quality thread's scores (sized in start())
-  LatencyWindow latency_;
   std::int64_t startedMonoNs_ = 0;
 };
 

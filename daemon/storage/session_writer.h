@@ -13,6 +13,7 @@
 #include "daemon/core/set_item.h"
 #include "daemon/core/status.h"
 #include "daemon/storage/index_columns.h"
+#include "daemon/storage/set_writer.h"
 #include "daemon/storage/tiff_encoder.h"
 
 namespace alignd {
@@ -125,11 +126,11 @@ struct StorageCounters {
 //
 // Thread safety: not thread-safe; one thread (the writer stage) calls everything.
 // Ownership: write() borrows the set's frames for the duration of the call.
-class SessionWriter {
+class SessionWriter final : public SetWriter {
  public:
   // Creates a new session directory (never reuses or touches an existing one).
   static Result<std::unique_ptr<SessionWriter>> open(const StorageOptions& options);
-  ~SessionWriter();
+  ~SessionWriter() override;
   SessionWriter(const SessionWriter&) = delete;
   SessionWriter& operator=(const SessionWriter&) = delete;
 
@@ -140,7 +141,7 @@ class SessionWriter {
   // nothing of the set stays under a final name, no row is written, the set is counted as not
   // stored, and the returned error names the path and the errno. In kFull the call touches nothing
   // on disk (except a due free-space check) and returns an error.
-  Status write(const SetItem& item);
+  Status write(const SetItem& item) override;
   // The same for a bare set (tools, tests): its record from set.disparityPx,
   // set.disparitySource, set.alignNs and the arguments.
   Status write(const FrameSet& set, std::optional<double> ssim = std::nullopt,

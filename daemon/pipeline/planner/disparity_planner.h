@@ -32,7 +32,7 @@ struct RecordedSet {
 };
 
 struct PlannerOptions {
-  // The remap kernel every map is prepared for (PipelineOptions::remapper).
+  // The remap kernel every map is prepared for (AlignmentSettings::remapper).
   std::string remapper = "fast";
   // `disparity.mode: auto`: measure every tracker.everyNFrames-th set and ask
   // for new maps when the filtered value moves by more than tracker.thresholdPx.

@@ -259,8 +259,8 @@ void printTraces(std::uint64_t count) {
 struct Param {
   ImageFormat format;
   TiffCodec codec;
-  bool quality;  // per-set SSIM (PipelineOptions::quality)
-  bool tracker;  // disparity tracking (PipelineOptions::trackDisparity)
+  bool quality;  // per-set SSIM (AlignmentSettings::quality)
+  bool tracker;  // disparity tracking (AlignmentSettings::trackDisparity)
   const char* name;
   bool raw = false;  // storage.raw: the raw frames kept until written and stored too
   int level = 1;     // PNG level, or the TIFF codec's level
@@ -383,10 +383,10 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
     sources.push_back(std::move(src));
   }
   PipelineOptions options;
-  options.overflow = OverflowPolicy::kBlock;
-  options.remapper = "fast";
-  options.quality.enabled = GetParam().quality;
-  options.trackDisparity = GetParam().tracker;
+  options.plumbing.overflow = OverflowPolicy::kBlock;
+  options.alignment.remapper = "fast";
+  options.alignment.quality.enabled = GetParam().quality;
+  options.alignment.trackDisparity = GetParam().tracker;
   StorageOptions storage;
   storage.root = work / "out";
   fs::create_directories(storage.root);
@@ -413,7 +413,7 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
     // A liveness bound, not a timing assertion.
     const auto deadline = std::chrono::steady_clock::now() + 5min;
     std::uint64_t written = 0;
-    while ((written = pipeline.snapshot().setsWritten) < n &&
+    while ((written = pipeline.snapshot().write.written.load()) < n &&
            std::chrono::steady_clock::now() < deadline) {
       std::this_thread::sleep_for(200us);
     }
@@ -423,16 +423,16 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
   const std::uint64_t warmUp = gCount.load();
   const std::uint64_t warmUpBytes = gBytes.load();
   gTraceBase.store(warmUp);
-  const std::uint64_t measuredAtOpen = pipeline.snapshot().tracker.measurements;
+  const std::uint64_t measuredAtOpen = pipeline.snapshot().planner.measurements;
   const std::uint64_t closed = waitForWritten(kWarmupSets + kWindowSets);
   const std::uint64_t inWindow = gCount.load() - warmUp;
-  const std::uint64_t measuredInWindow = pipeline.snapshot().tracker.measurements - measuredAtOpen;
+  const std::uint64_t measuredInWindow = pipeline.snapshot().planner.measurements - measuredAtOpen;
   gArmed.store(false);
   const RunOutcome outcome = pipeline.wait();
   const PipelineSnapshot s = pipeline.snapshot();
 
   EXPECT_FALSE(outcome.sourceError) << outcome.message;
-  EXPECT_EQ(s.setsWritten, static_cast<std::uint64_t>(kSets));
+  EXPECT_EQ(s.write.written.load(), static_cast<std::uint64_t>(kSets));
   if (GetParam().raw) {
     // Every set's raw frames were stored too (read back by the raw test of tests/unit/app).
     for (const char* cam : {"raw/cam0", "raw/cam1"}) {
@@ -456,9 +456,10 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
     // its measurements are counted, not skipped.
     std::printf("%s: tracker measurements in the window: %llu\n", GetParam().name,
                 static_cast<unsigned long long>(measuredInWindow));
-    EXPECT_GE(measuredInWindow,
-              (closed - opened) / static_cast<std::uint64_t>(options.tracker.everyNFrames) / 2);
-    EXPECT_GT(s.tracker.valid, 0u) << "the tracker never found enough ground tiles";
+    EXPECT_GE(
+        measuredInWindow,
+        (closed - opened) / static_cast<std::uint64_t>(options.alignment.tracker.everyNFrames) / 2);
+    EXPECT_GT(s.planner.valid, 0u) << "the tracker never found enough ground tiles";
   } else {
     EXPECT_EQ(measuredInWindow, 0u);
   }
@@ -475,7 +476,7 @@ std::string nameOf(const ::testing::TestParamInfo<Param>& p) {
 // remap, writing PGM, TIFF (uncompressed, deflate, zstd: written without
 // libtiff, the codecs' state reset per image) or PNG (libpng and zlib on the
 // encoder's arena), with raw frames, with the per-set SSIM (the default), and
-// with disparity tracking (`disparity: auto`: PipelineOptions::trackDisparity,
+// with disparity tracking (`disparity: auto`: AlignmentSettings::trackDisparity,
 // the tracker measuring every tracker.every_n_frames-th set on the quality
 // thread).
 INSTANTIATE_TEST_SUITE_P(

@@ -96,7 +96,7 @@ TEST(Overload, ASlowWriterCostsCountedDropsNeverAStalledCameraAndLatencyStaysBou
   // waiting for the writer instead of being dropped) passes neither: with 64
   // aligned sets and a 64-deep writer queue (broken on purpose) p50 was
   // 2566 ms and p99 3272 ms, climbing towards the length of the run.
-  const PipelineOptions defaults;  // what `alignd replay` runs with
+  const PipelinePlumbing defaults;  // what `alignd replay` runs with
   const double periodMs = 1000.0 / kRateFps;
   const double boundMs =
       static_cast<double>(defaults.alignedSets) * (kWriteDelayMs + kWriteDelayMs) + 2 * periodMs;

@@ -43,8 +43,8 @@ TEST(DaemonConfig, GoodConfigParsesWithDefaults) {
   EXPECT_EQ(c->storage.root, "/base/out");
   EXPECT_EQ(c->storage.format, ImageFormat::kTiff);
   EXPECT_EQ(c->storage.cameras, 2);
-  EXPECT_EQ(c->pipeline.overflow, OverflowPolicy::kBlock);  // all replay
-  EXPECT_EQ(c->pipeline.workerThreads, 1);
+  EXPECT_EQ(c->pipeline.plumbing.overflow, OverflowPolicy::kBlock);  // all replay
+  EXPECT_EQ(c->pipeline.plumbing.workerThreads, 1);
   EXPECT_EQ(c->socketPath, "/run/alignd/alignd.sock");
 }
 

@@ -239,16 +239,16 @@ TEST_F(RawFramesTest, ReplayRequestFollowsTheRecordedSets) {
   ASSERT_TRUE(r) << r.message();
   const RunRequest& req = r.value();
   EXPECT_EQ(req.sources.size(), 2u);
-  ASSERT_EQ(req.pipeline.recordedSets.size(), 3u);
+  ASSERT_EQ(req.pipeline.realignment.recordedSets.size(), 3u);
   for (std::size_t k = 0; k < 3; ++k) {
-    EXPECT_EQ(req.pipeline.recordedSets[k].seq, 10 + k);
-    EXPECT_EQ(
-        std::memcmp(&req.pipeline.recordedSets[k].disparityPx, &kDisparities[k], sizeof(double)),
-        0);
-    EXPECT_EQ(req.pipeline.recordedSets[k].source,
+    EXPECT_EQ(req.pipeline.realignment.recordedSets[k].seq, 10 + k);
+    EXPECT_EQ(std::memcmp(&req.pipeline.realignment.recordedSets[k].disparityPx, &kDisparities[k],
+                          sizeof(double)),
+              0);
+    EXPECT_EQ(req.pipeline.realignment.recordedSets[k].source,
               k == 0 ? DisparitySource::kFixed : DisparitySource::kTracked);
   }
-  EXPECT_FALSE(req.pipeline.trackDisparity);
+  EXPECT_FALSE(req.pipeline.alignment.trackDisparity);
   EXPECT_EQ(req.calibration, (session / "calibration" / "calibration-example.yml").string());
   EXPECT_EQ(req.storage.root, dir_ / "realigned");
 }
