@@ -15,6 +15,14 @@ calibration: calibration-example.yml
 # the same name with that source's fields.
 cameras:
   - name: nir-left          # optional, for people
+    # What the TIFF frames' metadata says about the camera (storage.format tiff;
+    # all optional, absent: not written). Texts: printable ASCII without < > & " '.
+    make: Example Optics    # EXIF Make
+    model: NIR-1280         # EXIF Model
+    band: NIR850            # XMP Camera:BandName
+    wavelength_nm: 850      # XMP Camera:CentralWavelength, 100..100000 nm
+    pixel_pitch_um: 4.8     # the sensor's pixel pitch, 0.1..1000 µm: with the calibration's
+                            # focal length, EXIF FocalLength and FocalPlaneX/YResolution
     source: replay
     replay:
       # A video file (FFV1/MKV, AVI, MP4 through FFmpeg) or a directory of
@@ -58,6 +66,12 @@ cameras:
   #                              # last_clock_jump_abs_ms; one log line). Pairing never uses camera
   #                              # time, so pairs go on; 0 = not watched (default 500)
   #     reconnect: {initial_ms: 500, max_ms: 5000}  # after control-lost: retry, doubling up to max
+
+# The rig's name in the TIFF frames' XMP (Camera:RigName, with each camera's
+# index as Camera:RigCameraIndex), for photogrammetry tools that group the
+# bands of one capture. Optional; printable ASCII without < > & " '.
+# rig:
+#   name: alignd-nir-rig
 
 # The rig's trigger line through libgpiod (optional; example: config/v4l2-gpio.yaml).
 # Opened and started before the cameras, stopped after them. Camera sources that

@@ -1,5 +1,6 @@
 #include "daemon/app/daemon_config.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -62,9 +63,28 @@ Result<DaemonConfig> parseDaemonConfig(const std::string& yamlText, const std::s
       (void)cam.section(cc.source);  // marks the key known; the driver checks its fields
     }
     (void)cam.optionalString("name");
+    // What the TIFF frames' metadata says about this camera (EXIF, XMP).
+    FrameTags& tags =
+        c.storage.frameTags[std::min(c.cameras.size(), c.storage.frameTags.size() - 1)];
+    for (auto [key, value] : {std::pair<const char*, std::string*>{"make", &tags.make},
+                              {"model", &tags.model},
+                              {"band", &tags.band}}) {
+      *value = cam.string(key, "");
+      if (const std::string why = checkTagText(*value); !why.empty()) cam.error(key, why);
+    }
+    tags.wavelengthNm = cam.number("wavelength_nm", 0.0, 100.0, 100000.0);
+    cc.pixelPitchUm = cam.number("pixel_pitch_um", 0.0, 0.1, 1000.0);
+    tags.rigCameraIndex = static_cast<int>(c.cameras.size());
     cam.finish();
     c.cameras.push_back(cc);
   }
+
+  // rig: the rig's name in the frames' XMP (Camera:RigName).
+  YamlSection rig = top.section("rig");
+  const std::string rigName = rig.string("name", "");
+  if (const std::string why = checkTagText(rigName); !why.empty()) rig.error("name", why);
+  rig.finish();
+  for (FrameTags& t : c.storage.frameTags) t.rigName = rigName;
 
   // trigger: the GPIO trigger's fields, checked by makeGpioTrigger() (main.cpp).
   if (top.has("trigger")) {

@@ -24,9 +24,10 @@ struct DisparityConfig {
 
 // One camera of the rig: the source's name and its own section.
 struct CameraConfig {
-  std::string source;  // "replay", "aravis", "v4l2"
-  YAML::Node section;  // the mapping under the source's name
-  std::string path;    // "cameras[i]" for messages
+  std::string source;         // "replay", "aravis", "v4l2"
+  YAML::Node section;         // the mapping under the source's name
+  std::string path;           // "cameras[i]" for messages
+  double pixelPitchUm = 0.0;  // the sensor's pixel pitch (µm); 0: not given
 };
 
 // The whole daemon config (config/alignd.yaml documents every field).

@@ -357,6 +357,9 @@ int main(int argc, char** argv) {
   request.align = c.align;
   request.pipeline = c.pipeline;
   request.storage = c.storage;
+  for (std::size_t i = 0; i < c.cameras.size() && i < request.pixelPitchUm.size(); ++i) {
+    request.pixelPitchUm[i] = c.cameras[i].pixelPitchUm;
+  }
   if (!outDir.empty()) request.storage.root = outDir;
   request.socketPath = socketPath.empty() ? c.socketPath : socketPath;
   request.healthMaxClients = c.healthMaxClients;

@@ -148,6 +148,24 @@ void printSummary(const PipelineSnapshot& s, const RigAligner& aligner) {
   std::fflush(stdout);
 }
 
+// The aligned frames' focal length in the output geometry (camera 0's own in
+// reference mode, the common rectified one in rectified mode) as EXIF gives it:
+// FocalLength in mm and the focal plane's pixels per mm, from the pixel pitch.
+void setFocalTags(const RigAligner& aligner, const std::array<double, kMaxCameras>& pitchUm,
+                  std::array<FrameTags, kMaxCameras>& tags) {
+  for (int c = 0; c < aligner.cameraCount() && c < kMaxCameras; ++c) {
+    const double pitchMm = pitchUm[static_cast<std::size_t>(c)] * 1e-3;
+    if (pitchMm <= 0.0) continue;
+    const cv::Matx33d k = aligner.mode() == AlignMode::kReference
+                              ? aligner.calibration().cameras[0].K
+                              : aligner.newCamera(c);
+    FrameTags& t = tags[static_cast<std::size_t>(c)];
+    t.focalLengthMm = k(0, 0) * pitchMm;
+    t.focalPlaneXPerMm = 1.0 / pitchMm;
+    t.focalPlaneYPerMm = k(1, 1) / (k(0, 0) * pitchMm);
+  }
+}
+
 }  // namespace
 
 int runAlignment(RunRequest request) {
@@ -232,6 +250,7 @@ int runAlignment(RunRequest request) {
   }
   auto maps = aligner->buildMaps(px);
   request.storage.cameras = cameras;
+  setFocalTags(aligner.value(), request.pixelPitchUm, request.storage.frameTags);
   if (request.storage.previewCrop.area() == 0) request.storage.previewCrop = maps->validOverlap;
 
   SignalWatcher::blockInThisProcess();

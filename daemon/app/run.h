@@ -1,5 +1,6 @@
 #pragma once
 
+#include <array>
 #include <memory>
 #include <string>
 #include <vector>
@@ -27,6 +28,10 @@ struct RunRequest {
   RectifyOptions align;  // output geometry (config `align:`, --align-mode)
   PipelineOptions pipeline;
   StorageOptions storage;
+  // Each camera's pixel pitch (µm, config cameras[i].pixel_pitch_um; 0: not
+  // given): with the output's focal length in pixels, the TIFF frames' EXIF
+  // FocalLength and FocalPlaneX/YResolution.
+  std::array<double, kMaxCameras> pixelPitchUm{};
   std::string socketPath;  // empty: no health socket
   int healthMaxClients = 32;
   double readyTimeoutS = 30.0;

@@ -53,6 +53,20 @@ nlohmann::json alignmentRecord(const RunRequest& request, const RigAligner& alig
                   {"data_range", q.dataRange},
                   {"summary_window", q.summaryWindow},
                   {"flag_below", q.flagBelow}};
+  // What the TIFF frames' metadata says about each camera (re-aligned files
+  // carry the same).
+  j["frame_tags"] = nlohmann::json::array();
+  for (int c = 0; c < aligner.cameraCount() && c < kMaxCameras; ++c) {
+    const FrameTags& t = st.frameTags[static_cast<std::size_t>(c)];
+    j["frame_tags"].push_back(
+        {{"make", t.make},
+         {"model", t.model},
+         {"band", t.band},
+         {"wavelength_nm", t.wavelengthNm},
+         {"rig_name", t.rigName},
+         {"rig_camera_index", t.rigCameraIndex},
+         {"pixel_pitch_um", request.pixelPitchUm[static_cast<std::size_t>(c)]}});
+  }
   return j;
 }
 
@@ -135,6 +149,20 @@ Result<RunRequest> sessionReplayRequest(const SessionReplayArgs& args) {
     request.storage.tiffCodec = codec.value();
     request.storage.pngLevel = align.at("png_level").get<int>();
     request.storage.tiffLevel = align.at("tiff_level").get<int>();
+    if (align.contains("frame_tags")) {  // sessions recorded before it have none
+      const auto& tags = align.at("frame_tags");
+      for (std::size_t c = 0; c < tags.size() && c < request.storage.frameTags.size(); ++c) {
+        FrameTags& t = request.storage.frameTags[c];
+        const auto& r = tags.at(c);
+        t.make = r.at("make").get<std::string>();
+        t.model = r.at("model").get<std::string>();
+        t.band = r.at("band").get<std::string>();
+        t.wavelengthNm = r.at("wavelength_nm").get<double>();
+        t.rigName = r.at("rig_name").get<std::string>();
+        t.rigCameraIndex = r.at("rig_camera_index").get<int>();
+        request.pixelPitchUm[c] = r.at("pixel_pitch_um").get<double>();
+      }
+    }
     request.pipeline.alignment.remapper = align.at("remap").get<std::string>();
     const auto& geometry = align.at("align");
     const std::string mode = geometry.at("mode").get<std::string>();

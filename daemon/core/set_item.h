@@ -28,8 +28,35 @@ struct SetPlan {
   double disparityPx() const { return mapsDisparityPx + offsetPx; }
 };
 
-// What is known about a set once it is aligned and measured; the index row is
-// written from it.
+// Where the vehicle was when a set was captured, looked up once per set in the
+// telemetry's pose history. Each part is NaN when unknown (no telemetry, or no
+// sample of that kind).
+struct SetPose {
+  static constexpr double kUnknown = std::numeric_limits<double>::quiet_NaN();
+  double latDeg = kUnknown;   // WGS 84
+  double lonDeg = kUnknown;   // WGS 84
+  double altMslM = kUnknown;  // above mean sea level
+  double altAglM = kUnknown;  // above the ground below
+  double rollDeg = kUnknown;  // the vehicle's attitude (ATTITUDE), not the camera's
+  double pitchDeg = kUnknown;
+  double yawDeg = kUnknown;          // 0 = north, clockwise
+  double telemetryAgeMs = kUnknown;  // the capture time minus the newest sample used
+
+  bool hasPosition() const { return latDeg == latDeg && lonDeg == lonDeg; }
+  bool hasAttitude() const {
+    return rollDeg == rollDeg && pitchDeg == pitchDeg && yawDeg == yawDeg;
+  }
+};
+
+// The UTC time of a set's capture (nanoseconds since the UNIX epoch), what its
+// frame files' EXIF times say: the reference camera's frame time (the pairing
+// clock, FrameInfo::timestampNs). The one place that decides it.
+inline std::int64_t setCaptureUtcNs(const FrameSet& set) {
+  return set.cameras > 0 && set.frames[0] != nullptr ? set.frames[0]->info.timestampNs : 0;
+}
+
+// What is known about a set once it is aligned and measured; the index row and
+// the frame files' metadata are written from it.
 struct SetRecord {
   // The set's capture time on the capture clock (FrameSet::captureNs):
   // CLOCK_MONOTONIC live, the recording's clock in a replay. What is looked up
@@ -40,6 +67,8 @@ struct SetRecord {
   std::int64_t alignNs = 0;                                // time in the remaps
   double ssim = std::numeric_limits<double>::quiet_NaN();  // NaN: not measured
   bool lowQuality = false;                                 // ssim below the threshold
+  std::int64_t captureUtcNs = 0;  // 0: not set (the writer then takes setCaptureUtcNs())
+  SetPose pose;
 };
 
 // One frame set as it travels from pairing to the writer: the frames it was

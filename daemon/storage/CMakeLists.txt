@@ -10,6 +10,7 @@ find_package(ZLIB REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET GLOBAL libzstd)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET GLOBAL libdeflate)
 add_library(alignd_storage STATIC
+  frame_metadata.cpp
   index_columns.cpp
   png_encoder.cpp
   session_writer.cpp

@@ -197,8 +197,9 @@ struct SessionWriter::Impl {
 
   std::vector<std::uint8_t> staging;  // 16-bit PGM byte swap, strides
   TiffEncoder tiff;
-  PngEncoder png;         // frames
-  PngEncoder previewPng;  // previews
+  TiffMetadata tiffMetadata;  // the aligned TIFF files' EXIF/GPS/XMP
+  PngEncoder png;             // frames
+  PngEncoder previewPng;      // previews
   std::vector<char> row;
 
   Status openDirectories(const std::filesystem::path& dir);
@@ -279,7 +280,7 @@ struct SessionWriter::Impl {
   // places it as dirFd0/finalName (remembered for rollback). 0 or the errno;
   // *encodeFailed tells an encoder failure (EIO) from an I/O one.
   int writeImage(const cv::Mat& img, ImageFormat format, int dirFd0, const char* finalName,
-                 bool* encodeFailed, std::uint64_t& syncs) {
+                 const TiffExtras* tiffExtras, bool* encodeFailed, std::uint64_t& syncs) {
     *encodeFailed = false;
     char tmpName[256];  // sized so GCC can prove no truncation
     std::snprintf(tmpName, sizeof tmpName, ".%s.tmp", finalName);
@@ -320,7 +321,7 @@ struct SessionWriter::Impl {
         break;
       }
       case ImageFormat::kTiff: {
-        const std::size_t n = tiff.encode(img, options.tiffCodec, options.tiffLevel);
+        const std::size_t n = tiff.encode(img, options.tiffCodec, options.tiffLevel, tiffExtras);
         if (n == 0) {
           *encodeFailed = true;
           return EIO;
@@ -711,6 +712,8 @@ Status SessionWriter::placeFiles(const SetItem& item, const SetFileNames& names)
   const FrameSet* raw = item.raw.cameras > 0 ? &item.raw : nullptr;
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
+  const std::int64_t captureUtcNs =
+      item.record.captureUtcNs != 0 ? item.record.captureUtcNs : setCaptureUtcNs(set);
   // The other kinds first, the aligned frames last (Impl::kinds).
   for (std::size_t k = im.kinds.size(); k-- > 0;) {
     const Impl::FileKind& kind = im.kinds[k];
@@ -725,8 +728,16 @@ Status SessionWriter::placeFiles(const SetItem& item, const SetFileNames& names)
       };
       bool encodeFailed = false;
       const int fd = kind.camFd[static_cast<std::size_t>(i)];
+      const TiffExtras* extras = nullptr;
+      if (k == Impl::kAligned && kind.format == ImageFormat::kTiff) {
+        extras = im.tiffMetadata.build(opt.frameTags[static_cast<std::size_t>(i)], captureUtcNs,
+                                       item.record.pose);
+        if (extras == nullptr) {
+          return fail(set, EINVAL, "metadata of " + where() + ": " + im.tiffMetadata.error());
+        }
+      }
       if (int err = im.writeImage(frames.frames[static_cast<std::size_t>(i)]->image, kind.format,
-                                  fd, name, &encodeFailed, counters_.syncs);
+                                  fd, name, extras, &encodeFailed, counters_.syncs);
           err != 0) {
         if (encodeFailed) {
           return fail(set, err,

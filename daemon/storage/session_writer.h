@@ -1,5 +1,6 @@
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <memory>
@@ -12,6 +13,7 @@
 #include "daemon/core/frame_set.h"
 #include "daemon/core/set_item.h"
 #include "daemon/core/status.h"
+#include "daemon/storage/frame_metadata.h"
 #include "daemon/storage/index_columns.h"
 #include "daemon/storage/set_writer.h"
 #include "daemon/storage/tiff_encoder.h"
@@ -89,6 +91,10 @@ struct StorageOptions {
   // re-aligns from.
   bool rawEnabled = false;
   ImageFormat rawFormat = ImageFormat::kPgm;
+  // format kTiff: what each camera's aligned frame files say about their source
+  // (EXIF, XMP), besides the capture time and the set's pose (GPS, attitude)
+  // from its record. Raw frames carry no metadata.
+  std::array<FrameTags, kMaxCameras> frameTags{};
 };
 
 // The writer's state machine: open() -> kWriting; a set that fails for lack of

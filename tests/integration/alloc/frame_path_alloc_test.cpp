@@ -399,6 +399,18 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
   storage.fsync = FsyncPolicy::kIndex;
   storage.rawEnabled = GetParam().raw;
   storage.rawFormat = GetParam().format;
+  // TIFF: every metadata tag a camera can have (EXIF, XMP), built per file.
+  for (int c = 0; c < 2; ++c) {
+    FrameTags& t = storage.frameTags[static_cast<std::size_t>(c)];
+    t.make = "Example Optics";
+    t.model = "NIR-1280";
+    t.band = c == 0 ? "NIR850" : "NIR940";
+    t.wavelengthNm = c == 0 ? 850.0 : 940.0;
+    t.rigName = "alloc-rig";
+    t.rigCameraIndex = c;
+    t.focalLengthMm = 8.0;
+    t.focalPlaneXPerMm = t.focalPlaneYPerMm = 1000.0 / 4.8;
+  }
 
   auto maps = aligner->buildMaps(aligner->disparityForAltitude(kAltitudeM));
   Pipeline pipeline(options, std::move(sources), aligner.value(), std::move(maps),

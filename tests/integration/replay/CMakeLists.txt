@@ -27,7 +27,7 @@ add_dependencies(test_reference_mode_e2e alignd alignd-simulate alignd-eval)
 # `alignd replay --session`): the real alignd and alignd-simulate binaries.
 alignd_add_gtest(test_realign_e2e
   SOURCES realign_e2e_test.cpp
-  LIBS alignd::storage alignd::test_support
+  LIBS alignd::storage alignd::align alignd::test_support nlohmann_json::nlohmann_json
   LABELS "integration"
   TIMEOUT 600)
 add_dependencies(test_realign_e2e alignd alignd-simulate)

@@ -15,6 +15,12 @@
 #include <string>
 #include <vector>
 
+#include <cstdlib>
+
+#include <nlohmann/json.hpp>
+
+#include "daemon/align/calibration.h"
+#include "daemon/align/rig_aligner.h"
 #include "daemon/storage/session_writer.h"
 #include "tests/support/process.h"
 
@@ -157,6 +163,76 @@ TEST(RealignEndToEnd, SessionsThatCannotBeRealignedAreRefusedNamingTheCause) {
            "--disparity", "3"});
   EXPECT_EQ(r.code, 2) << r.out << r.err;
   EXPECT_NE(r.err.find("--session"), std::string::npos) << r.err;
+}
+
+}  // namespace
+}  // namespace alignd
+
+namespace alignd {
+namespace {
+
+// The service's path: a config with each camera's metadata fields and
+// storage.format tiff. The TIFF frames carry them (read back by exiftool, the
+// focal length from the rectified camera matrix and the pixel pitch), and
+// `alignd replay --session` reproduces those files, metadata and all, byte for
+// byte.
+TEST(RealignEndToEnd, TiffMetadataFromTheConfigIsReproducedBitForBit) {
+  if (std::system("exiftool -ver >/dev/null 2>&1") != 0) {
+    GTEST_SKIP() << "exiftool not installed (tools/install-deps test)";
+  }
+  TempDir out("alignd-realign");
+  const fs::path f = climbingFlight();
+  const fs::path config = out / "alignd.yaml";
+  {
+    std::ofstream c(config);
+    c << "calibration: " << (f / "calibration.yml").string() << "\n"
+      << "cameras:\n"
+      << "  - {source: replay, make: Example Optics, model: NIR-1280, band: NIR850,\n"
+      << "     wavelength_nm: 850, pixel_pitch_um: 4.8,\n"
+      << "     replay: {path: " << (f / "cam0").string() << ", fast: true}}\n"
+      << "  - {source: replay, make: Example Optics, model: NIR-1280, band: NIR940,\n"
+      << "     wavelength_nm: 940, pixel_pitch_um: 4.8,\n"
+      << "     replay: {path: " << (f / "cam1").string() << ", fast: true}}\n"
+      << "rig: {name: test-rig}\n"
+      << "disparity: {mode: fixed, px: 15}\n"
+      << "storage: {root: " << (out / "rec").string()
+      << ", format: tiff, min_free_mb: 0, raw: {enabled: true, format: pgm}}\n"
+      << "health: {socket: " << (out / "alignd.sock").string() << "}\n";
+  }
+  const RunResult r = run({test::alignd(), "--config", config.string()});
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  const fs::path session = test::sessionFromOutput(r.out);
+  ASSERT_FALSE(session.empty()) << r.out;
+
+  auto calibration = loadCalibration((f / "calibration.yml").string());
+  ASSERT_TRUE(calibration) << calibration.message();
+  auto aligner = RigAligner::create(calibration.value());
+  ASSERT_TRUE(aligner) << aligner.message();
+  for (int c = 0; c < 2; ++c) {
+    const fs::path file = session / ("cam" + std::to_string(c)) / "000003.tif";
+    const RunResult e = run({"/usr/bin/exiftool", "-j", "-n", "-G1", file.string()});
+    ASSERT_EQ(e.code, 0) << e.err;
+    const auto j = nlohmann::json::parse(e.out, nullptr, false);
+    ASSERT_TRUE(j.is_array() && j.size() == 1) << e.out;
+    const nlohmann::json& t = j[0];
+    SCOPED_TRACE(t.dump(1));
+    EXPECT_EQ(t.value("IFD0:Make", std::string()), "Example Optics");
+    EXPECT_EQ(t.value("XMP-Camera:BandName", std::string()), c == 0 ? "NIR850" : "NIR940");
+    EXPECT_EQ(t.value("XMP-Camera:RigName", std::string()), "test-rig");
+    EXPECT_EQ(t.value("XMP-Camera:RigCameraIndex", -1), c);
+    const cv::Matx33d k = aligner->newCamera(c);
+    EXPECT_NEAR(t.value("ExifIFD:FocalLength", 0.0), k(0, 0) * 4.8e-3, 1e-4);
+    EXPECT_NEAR(t.value("ExifIFD:FocalPlaneXResolution", 0.0), 10000.0 / 4.8, 1e-3);
+    // The set's time: the reference camera's frame time, as the index has it.
+    const std::vector<IndexRow> rows = rowsOf(session);
+    ASSERT_GT(rows.size(), 3u);
+    const std::int64_t ns = rows[3].timestampsNs.at(0);
+    char sub[16];
+    std::snprintf(sub, sizeof sub, "%06lld", static_cast<long long>((ns % 1000000000) / 1000));
+    EXPECT_EQ(std::to_string(t.value("ExifIFD:SubSecTimeOriginal", -1)),
+              std::to_string(std::atoll(sub)));
+  }
+  expectReproduced(session, out / "again");
 }
 
 }  // namespace

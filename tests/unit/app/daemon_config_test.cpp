@@ -126,7 +126,44 @@ INSTANTIATE_TEST_SUITE_P(
                 "storage.png_level", "must be within"},
         BadCase{"storage: {root: out, format: tiff}",
                 "storage: {root: out}\npipeline: {worker_threads: -1}", "pipeline.worker_threads",
-                "must be within"}));
+                "must be within"},
+        BadCase{"replay: {path: cam0}", "replay: {path: cam0}\n    band: \"<NIR>\"",
+                "cameras[0].band", "no '<'"},
+        BadCase{"replay: {path: cam1}", "replay: {path: cam1}\n    make: \"Caf\u00e9\"",
+                "cameras[1].make", "printable ASCII"},
+        BadCase{"replay: {path: cam1}", "replay: {path: cam1}\n    wavelength_nm: 20",
+                "cameras[1].wavelength_nm", "must be within"},
+        BadCase{"replay: {path: cam1}", "replay: {path: cam1}\n    wavelength_nm: blue",
+                "cameras[1].wavelength_nm", "expected a number"},
+        BadCase{"replay: {path: cam0}", "replay: {path: cam0}\n    pixel_pitch_um: 0",
+                "cameras[0].pixel_pitch_um", "must be within"},
+        BadCase{"replay: {path: cam0}", "replay: {path: cam0}\n    colour: red",
+                "cameras[0].colour", "unknown key"},
+        BadCase{"disparity:", "rig: {name: \"a&b\"}\ndisparity:", "rig.name", "no '&'"},
+        BadCase{"disparity:", "rig: {nmae: x}\ndisparity:", "rig.nmae", "unknown key"}));
+
+// The cameras' metadata fields: what the TIFF frames say about each camera.
+TEST(DaemonConfig, CameraMetadataFieldsReachTheFrameTags) {
+  auto c = parse(with("replay: {path: cam1}",
+                      "replay: {path: cam1}\n    make: Example Optics\n    model: NIR-1280\n"
+                      "    band: NIR940\n    wavelength_nm: 940\n    pixel_pitch_um: 4.8") +
+                 "rig: {name: test-rig}\n");
+  ASSERT_TRUE(c) << c.message();
+  const FrameTags& t0 = c->storage.frameTags[0];
+  const FrameTags& t1 = c->storage.frameTags[1];
+  EXPECT_EQ(t0.make, "");
+  EXPECT_EQ(t0.band, "");
+  EXPECT_EQ(t0.wavelengthNm, 0.0);
+  EXPECT_EQ(t0.rigCameraIndex, 0);
+  EXPECT_EQ(c->cameras[0].pixelPitchUm, 0.0);
+  EXPECT_EQ(t1.make, "Example Optics");
+  EXPECT_EQ(t1.model, "NIR-1280");
+  EXPECT_EQ(t1.band, "NIR940");
+  EXPECT_EQ(t1.wavelengthNm, 940.0);
+  EXPECT_EQ(t1.rigName, "test-rig");
+  EXPECT_EQ(t1.rigCameraIndex, 1);
+  EXPECT_EQ(c->cameras[1].pixelPitchUm, 4.8);
+}
 
 TEST(DaemonConfig, NotYamlAndMissingFileAreClearErrors) {
   auto c = parse("cameras: [unclosed");
