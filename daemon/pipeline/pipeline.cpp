@@ -331,6 +331,7 @@ void Pipeline::qualityLoop() {
   pthread_setname_np(pthread_self(), "alignd-quality");
   runStage(*qualityQueue_, qualityWake_, alignDone_, [&](SetItem& item) {
     quality_->score(item.aligned, item.plan.maps->validOverlap, item.record);
+    if (poseLookup_ != nullptr) item.record.pose = poseLookup_->poseAt(item.record.captureNs);
     planner_->observe(item.aligned, item.plan);
     forward(*writeQueue_, std::move(item));
   });

@@ -17,6 +17,7 @@
 #include "daemon/align/rig_aligner.h"
 #include "daemon/core/frame_pool.h"
 #include "daemon/core/frame_set.h"
+#include "daemon/core/pose_lookup.h"
 #include "daemon/core/set_item.h"
 #include "daemon/core/spsc_queue.h"
 #include "daemon/core/status.h"
@@ -192,6 +193,10 @@ class Pipeline {
   void onSessionOpened(std::function<void(const std::string&)> callback) {
     sessionOpened_ = std::move(callback);
   }
+  // Where each set's pose is looked up (once, at its capture time, on the
+  // quality thread) into its record; null (the default): no pose. Borrowed: it
+  // must outlive the pipeline. Set before start().
+  void setPoseLookup(const PoseLookup* lookup) { poseLookup_ = lookup; }
   const RigAligner& aligner() const { return aligner_; }
 
  private:
@@ -278,7 +283,8 @@ class Pipeline {
   AlignStats alignStats_;
   WriteStats writeStats_;
 
-  std::unique_ptr<SetQuality> quality_;  // the quality thread's scores (sized in start())
+  std::unique_ptr<SetQuality> quality_;     // the quality thread's scores (sized in start())
+  const PoseLookup* poseLookup_ = nullptr;  // borrowed; read by the quality thread
   std::int64_t startedMonoNs_ = 0;
 };
 

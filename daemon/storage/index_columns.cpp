@@ -43,6 +43,12 @@ bool appendChar(char*& p, char* end, char c) {
   return true;
 }
 
+// A pose value: nothing when unknown (NaN) or out of any sensible range.
+bool appendPoseValue(char*& p, char* end, double v, int precision) {
+  if (!std::isfinite(v) || std::fabs(v) > 1e9) return true;
+  return appendFixed(p, end, v, precision);
+}
+
 // One value of a row: `camera` for the per-camera columns.
 bool appendValue(char*& p, char* end, IndexField field, int camera, const IndexLayout& layout,
                  const FrameSet& set, const SetRecord& record, const FrameFileNames& files,
@@ -75,6 +81,23 @@ bool appendValue(char*& p, char* end, IndexField field, int camera, const IndexL
     case IndexField::kRawFile:
       std::snprintf(rel, sizeof rel, "raw/cam%d/%s", camera, rawFiles[camera]);
       return appendText(p, end, rel);
+    // The pose: empty when unknown; degrees to 1e-9 (0.1 mm), metres to 1 mm.
+    case IndexField::kLatDeg:
+      return appendPoseValue(p, end, record.pose.latDeg, 9);
+    case IndexField::kLonDeg:
+      return appendPoseValue(p, end, record.pose.lonDeg, 9);
+    case IndexField::kAltMslM:
+      return appendPoseValue(p, end, record.pose.altMslM, 3);
+    case IndexField::kAltAglM:
+      return appendPoseValue(p, end, record.pose.altAglM, 3);
+    case IndexField::kRollDeg:
+      return appendPoseValue(p, end, record.pose.rollDeg, 4);
+    case IndexField::kPitchDeg:
+      return appendPoseValue(p, end, record.pose.pitchDeg, 4);
+    case IndexField::kYawDeg:
+      return appendPoseValue(p, end, record.pose.yawDeg, 4);
+    case IndexField::kTelemetryAgeMs:
+      return appendPoseValue(p, end, record.pose.telemetryAgeMs, 3);
   }
   return false;
 }
@@ -93,6 +116,8 @@ bool hasColumn(const IndexLayout& layout, const IndexColumn& column) {
       return layout.ssimScale > 0;
     case IndexColumn::When::kWithRaw:
       return layout.raw;
+    case IndexColumn::When::kWithPose:
+      return layout.pose;
   }
   return false;
 }
@@ -315,6 +340,24 @@ Status parseRow(const ColumnMap& m, const std::vector<std::string_view>& header,
                                  std::string(header[static_cast<std::size_t>(k)]) + "' is empty");
           }
           row.rawFiles.emplace_back(field(k));
+        }
+        break;
+      case IndexField::kLatDeg:
+      case IndexField::kLonDeg:
+      case IndexField::kAltMslM:
+      case IndexField::kAltAglM:
+      case IndexField::kRollDeg:
+      case IndexField::kPitchDeg:
+      case IndexField::kYawDeg:
+      case IndexField::kTelemetryAgeMs:
+        if (col >= 0 && !field(col).empty()) {
+          double v = 0.0;
+          if (!parse(col, v)) return bad(col);
+          SetPose& pose = row.pose;
+          double* const out[] = {&pose.latDeg,  &pose.lonDeg,        &pose.altMslM,
+                                 &pose.altAglM, &pose.rollDeg,       &pose.pitchDeg,
+                                 &pose.yawDeg,  &pose.telemetryAgeMs};
+          *out[fieldIndex(c.field) - fieldIndex(IndexField::kLatDeg)] = v;
         }
         break;
     }

@@ -19,6 +19,7 @@ struct IndexLayout {
   int cameras = 2;
   int ssimScale = 0;  // > 0: the columns ssim_scale and quality_flag
   bool raw = false;   // the columns disparity_exact and raw_cam<i>
+  bool pose = false;  // the pose columns lat_deg ... telemetry_age_ms (telemetry configured)
 };
 
 // The columns of index.csv, declared once (kIndexColumns): the header, the row
@@ -36,9 +37,17 @@ enum class IndexField : std::uint8_t {
   kFile,  // per camera
   kDisparityExact,
   kRawFile,  // per camera
+  kLatDeg,   // the set's pose (SetPose): empty when unknown
+  kLonDeg,
+  kAltMslM,
+  kAltAglM,
+  kRollDeg,
+  kPitchDeg,
+  kYawDeg,
+  kTelemetryAgeMs,
 };
 struct IndexColumn {
-  enum class When : std::uint8_t { kAlways, kWithSsimScale, kWithRaw };
+  enum class When : std::uint8_t { kAlways, kWithSsimScale, kWithRaw, kWithPose };
   IndexField field;
   const char* name;    // per camera: "<name><i><suffix>"
   const char* suffix;  // per camera only, else ""
@@ -47,7 +56,7 @@ struct IndexColumn {
   bool required;         // readIndex() refuses an index without it
   std::size_t maxChars;  // longest value written
 };
-inline constexpr std::array<IndexColumn, 11> kIndexColumns{{
+inline constexpr std::array<IndexColumn, 19> kIndexColumns{{
     {IndexField::kSeq, "seq", "", false, IndexColumn::When::kAlways, true, 24},
     {IndexField::kTimestamp, "t_cam", "_ns", true, IndexColumn::When::kAlways, true, 24},
     {IndexField::kDisparityPx, "disparity_px", "", false, IndexColumn::When::kAlways, true, 40},
@@ -62,6 +71,15 @@ inline constexpr std::array<IndexColumn, 11> kIndexColumns{{
     {IndexField::kDisparityExact, "disparity_exact", "", false, IndexColumn::When::kWithRaw, false,
      32},
     {IndexField::kRawFile, "raw_cam", "", true, IndexColumn::When::kWithRaw, false, 56},
+    {IndexField::kLatDeg, "lat_deg", "", false, IndexColumn::When::kWithPose, false, 24},
+    {IndexField::kLonDeg, "lon_deg", "", false, IndexColumn::When::kWithPose, false, 24},
+    {IndexField::kAltMslM, "alt_msl_m", "", false, IndexColumn::When::kWithPose, false, 24},
+    {IndexField::kAltAglM, "alt_agl_m", "", false, IndexColumn::When::kWithPose, false, 24},
+    {IndexField::kRollDeg, "roll_deg", "", false, IndexColumn::When::kWithPose, false, 24},
+    {IndexField::kPitchDeg, "pitch_deg", "", false, IndexColumn::When::kWithPose, false, 24},
+    {IndexField::kYawDeg, "yaw_deg", "", false, IndexColumn::When::kWithPose, false, 24},
+    {IndexField::kTelemetryAgeMs, "telemetry_age_ms", "", false, IndexColumn::When::kWithPose,
+     false, 24},
 }};
 
 bool hasColumn(const IndexLayout& layout, const IndexColumn& column);
@@ -84,8 +102,8 @@ std::size_t formatIndexRow(const IndexLayout& layout, const FrameSet& set, const
 // Reads index.csv back (for tools and tests). A torn last line (no newline, or
 // fewer columns than the header) is ignored; a malformed line elsewhere is an
 // error naming the line and the field. The ssim, ssim_scale, quality_flag,
-// disparity_exact and raw_cam<i> columns are optional (raw_cam<i>: one per
-// camera or none).
+// disparity_exact, raw_cam<i> and pose columns are optional (raw_cam<i>: one
+// per camera or none).
 struct IndexRow {
   std::uint64_t seq = 0;
   std::vector<std::int64_t> timestampsNs;
@@ -98,6 +116,7 @@ struct IndexRow {
   std::vector<std::string> files;
   std::optional<double> disparityExact;  // column disparity_exact (bit-exact)
   std::vector<std::string> rawFiles;     // columns raw_cam<i>; empty without them
+  SetPose pose;                          // the pose columns; NaN where empty or absent
 };
 Result<std::vector<IndexRow>> readIndex(const std::filesystem::path& indexCsv);
 

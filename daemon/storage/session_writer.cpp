@@ -467,7 +467,8 @@ Result<std::unique_ptr<SessionWriter>> SessionWriter::open(const StorageOptions&
   for (Impl::FileKind& k : im.kinds) k.ext = extensionOf(k.format);
   if (Status s = im.openDirectories(w->dir_); !s) return s;
 
-  const IndexLayout layout{options.cameras, options.ssimScale, options.rawEnabled};
+  const IndexLayout layout{options.cameras, options.ssimScale, options.rawEnabled,
+                           options.poseColumns};
   const std::string header = indexHeader(layout);
   im.indexFd =
       ::openat(im.dirFd, "index.csv", O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC, 0644);
@@ -777,7 +778,7 @@ Status SessionWriter::syncDirectories(const FrameSet& set) {
 std::size_t SessionWriter::formatRow(const SetItem& item, const SetFileNames& names) {
   Impl& im = *impl_;
   const StorageOptions& opt = im.options;
-  const IndexLayout layout{opt.cameras, opt.ssimScale, opt.rawEnabled};
+  const IndexLayout layout{opt.cameras, opt.ssimScale, opt.rawEnabled, opt.poseColumns};
   return formatIndexRow(layout, item.aligned, item.record, names.byKind[Impl::kAligned],
                         names.byKind[Impl::kRaw], im.row.data(), im.row.size());
 }

@@ -95,6 +95,10 @@ struct StorageOptions {
   // (EXIF, XMP), besides the capture time and the set's pose (GPS, attitude)
   // from its record. Raw frames carry no metadata.
   std::array<FrameTags, kMaxCameras> frameTags{};
+  // The index gets the pose columns lat_deg, lon_deg, alt_msl_m, alt_agl_m,
+  // roll_deg, pitch_deg, yaw_deg, telemetry_age_ms after all others, from each
+  // set's record (empty where unknown): set when telemetry is configured.
+  bool poseColumns = false;
 };
 
 // The writer's state machine: open() -> kWriting; a set that fails for lack of

@@ -27,6 +27,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -356,6 +357,25 @@ void warmEveryPoolThread() {
       threads);
 }
 
+// A pose for every capture time, made up from the time itself: what the
+// pipeline looks up once per set (no allocation, like the telemetry's).
+class CaptureTimePose final : public PoseLookup {
+ public:
+  SetPose poseAt(std::int64_t captureNs) const override {
+    const double t = static_cast<double>(captureNs % 1'000'000'000'000) * 1e-9;  // s
+    SetPose p;
+    p.latDeg = 47.0 + t * 1e-5;
+    p.lonDeg = 8.0 - t * 1e-5;
+    p.altMslM = 480.0 + t;
+    p.altAglM = 80.0;
+    p.rollDeg = 1.0;
+    p.pitchDeg = -1.0;
+    p.yawDeg = std::fmod(t * 10.0, 360.0);
+    p.telemetryAgeMs = 10.0;
+    return p;
+  }
+};
+
 TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
   tlExempt = true;
   void* warm[4];
@@ -412,9 +432,15 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
     t.focalPlaneXPerMm = t.focalPlaneYPerMm = 1000.0 / 4.8;
   }
 
+  // Every set gets a pose (index columns, TIFF GPS IFD and XMP attitude),
+  // a function of its capture time.
+  storage.poseColumns = true;
+  const CaptureTimePose poses;
+
   auto maps = aligner->buildMaps(aligner->disparityForAltitude(kAltitudeM));
   Pipeline pipeline(options, std::move(sources), aligner.value(), std::move(maps),
                     DisparitySource::kAltitude, storage);
+  pipeline.setPoseLookup(&poses);
   // Counting from start(): the warm-up's allocations are reported, not judged.
   gCount.store(0);
   gBytes.store(0);
@@ -445,6 +471,17 @@ TEST_P(FramePathAllocation, NothingAllocatesPerFrameSetAfterWarmUp) {
 
   EXPECT_FALSE(outcome.sourceError) << outcome.message;
   EXPECT_EQ(s.write.written.load(), static_cast<std::uint64_t>(kSets));
+  // Each row carries the pose looked up at its set's capture time (a replay's
+  // recorded time, the row's t_cam0_ns).
+  auto rows = readIndex(fs::path(s.sessionDir) / "index.csv");
+  ASSERT_TRUE(rows) << rows.message();
+  ASSERT_EQ(rows->size(), static_cast<std::size_t>(kSets));
+  for (const IndexRow& row : rows.value()) {
+    const SetPose want = poses.poseAt(row.timestampsNs.at(0));
+    EXPECT_NEAR(row.pose.latDeg, want.latDeg, 1e-9) << "seq " << row.seq;
+    EXPECT_NEAR(row.pose.lonDeg, want.lonDeg, 1e-9) << "seq " << row.seq;
+    EXPECT_NEAR(row.pose.yawDeg, want.yawDeg, 1e-4) << "seq " << row.seq;
+  }
   if (GetParam().raw) {
     // Every set's raw frames were stored too (read back by the raw test of tests/unit/app).
     for (const char* cam : {"raw/cam0", "raw/cam1"}) {

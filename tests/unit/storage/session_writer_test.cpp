@@ -496,6 +496,58 @@ TEST_F(StorageTest, SsimIsRecordedWhenGivenAndEmptyOtherwise) {
   EXPECT_NE(line.find(",15.240,,cam0/000001.pgm,"), std::string::npos) << line;
 }
 
+// With telemetry the index gets the pose columns, last: each set's pose from
+// its record, empty where a part is unknown; readIndex() reads them back.
+TEST_F(StorageTest, PoseColumnsCarryEachSetsPoseAndStayEmptyWhenUnknown) {
+  FramePool pool(2, cv::Size(16, 8), CV_8UC1);
+  StorageOptions o = options(dir_);
+  o.poseColumns = true;
+  auto w = SessionWriter::open(o);
+  ASSERT_TRUE(w.isOk()) << w.message();
+  std::vector<cv::Mat> images;
+  SetItem item;
+  item.aligned = makeSet(pool, 2, 0, images);
+  item.record.pose.latDeg = -33.123456789;
+  item.record.pose.lonDeg = 151.000000012;
+  item.record.pose.altMslM = 102.5;
+  item.record.pose.altAglM = 80.25;
+  item.record.pose.rollDeg = 1.5;
+  item.record.pose.pitchDeg = -2.25;
+  item.record.pose.yawDeg = 359.5;
+  item.record.pose.telemetryAgeMs = 12.5;
+  ASSERT_TRUE(w.value()->write(item).isOk());
+  releaseSet(pool, item.aligned);
+  item.aligned = makeSet(pool, 2, 1, images);
+  item.record.pose = SetPose{};  // no telemetry for this set
+  ASSERT_TRUE(w.value()->write(item).isOk());
+  releaseSet(pool, item.aligned);
+  ASSERT_TRUE(w.value()->close().isOk());
+
+  std::ifstream in(w.value()->sessionDir() / "index.csv");
+  std::string header, first, second;
+  std::getline(in, header);
+  std::getline(in, first);
+  std::getline(in, second);
+  const std::string tail =
+      ",lat_deg,lon_deg,alt_msl_m,alt_agl_m,roll_deg,pitch_deg,yaw_deg,telemetry_age_ms";
+  ASSERT_GE(header.size(), tail.size());
+  EXPECT_EQ(header.substr(header.size() - tail.size()), tail) << header;
+  EXPECT_NE(first.find(",-33.123456789,151.000000012,102.500,80.250,1.5000,-2.2500,359.5000,"
+                       "12.500"),
+            std::string::npos)
+      << first;
+  EXPECT_EQ(second.substr(second.size() - 8), ",,,,,,,,") << second;
+  auto rows = readIndex(w.value()->sessionDir() / "index.csv");
+  ASSERT_TRUE(rows) << rows.message();
+  ASSERT_EQ(rows->size(), 2u);
+  EXPECT_DOUBLE_EQ(rows.value()[0].pose.latDeg, -33.123456789);
+  EXPECT_DOUBLE_EQ(rows.value()[0].pose.lonDeg, 151.000000012);
+  EXPECT_DOUBLE_EQ(rows.value()[0].pose.yawDeg, 359.5);
+  EXPECT_DOUBLE_EQ(rows.value()[0].pose.telemetryAgeMs, 12.5);
+  EXPECT_FALSE(rows.value()[1].pose.hasPosition());
+  EXPECT_TRUE(std::isnan(rows.value()[1].pose.altAglM));
+}
+
 TEST_F(StorageTest, CompressedTiffIsTaggedAndLeavesTheFrameUntouched) {
   for (TiffCodec codec : {TiffCodec::kDeflate, TiffCodec::kZstd}) {
     FramePool pool(2, cv::Size(64, 48), CV_16UC1);

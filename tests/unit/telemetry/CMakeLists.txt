@@ -28,3 +28,9 @@ alignd_add_gtest(test_ground_height
   SOURCES ground_height_test.cpp
   LIBS alignd::telemetry
   LABELS "unit")
+
+# A set's pose from the history: degrees, yaw from north, staleness, the height above ground.
+alignd_add_gtest(test_set_pose_lookup
+  SOURCES set_pose_lookup_test.cpp
+  LIBS alignd::telemetry
+  LABELS "unit")
