@@ -45,12 +45,13 @@ target_link_libraries(fuzz_core PUBLIC yaml-cpp opencv_core Threads::Threads)
 
 # The storage code the config parser reaches only for its format, codec and
 # fsync names (parseImageFormat, parseTiffCodec, parseFsyncPolicy), with the
-# PNG and TIFF encoders it links: instrumented too, at -O0 (the writer itself is not
+# PNG and TIFF encoders and the TIFF tags it links: instrumented too, at -O0 (the writer itself is not
 # fuzzed, and at -O1 it is the longest file to build).
 add_library(fuzz_storage STATIC ${ALIGND_ROOT}/daemon/storage/index_columns.cpp
                                 ${ALIGND_ROOT}/daemon/storage/session_writer.cpp
                                 ${ALIGND_ROOT}/daemon/storage/png_encoder.cpp
-                                ${ALIGND_ROOT}/daemon/storage/tiff_encoder.cpp)
+                                ${ALIGND_ROOT}/daemon/storage/tiff_encoder.cpp
+                                ${ALIGND_ROOT}/daemon/storage/frame_metadata.cpp)
 target_include_directories(fuzz_storage PUBLIC ${ALIGND_ROOT})
 target_compile_options(fuzz_storage PRIVATE ${FUZZ_FLAGS} -O0)
 target_link_libraries(fuzz_storage PUBLIC opencv_core opencv_imgproc PNG::PNG ZLIB::ZLIB
