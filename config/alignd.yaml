@@ -187,7 +187,8 @@ storage:
   # Each camera's frame as captured (before alignment) beside the aligned one,
   # as raw/cam<i>/<seq>.<ext>, so that a session can be re-aligned later bit for
   # bit (`alignd replay --session DIR --out OUT`); the index gets the columns
-  # disparity_exact and raw_cam<i>. Doubles what a set takes on disk.
+  # disparity_exact, disparity_base_exact, disparity_offset_exact and
+  # raw_cam<i>. Doubles what a set takes on disk.
   raw:
     enabled: false          # default false
     format: pgm             # pgm | tiff | png (default: the same as `format`)

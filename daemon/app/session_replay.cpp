@@ -216,8 +216,19 @@ Result<RunRequest> sessionReplayRequest(const SessionReplayArgs& args) {
       return Status::error(where + ": index row of set " + std::to_string(row.seq) + ": " +
                            source.message());
     }
-    request.pipeline.realignment.recordedSets.push_back(
-        {row.seq, *row.disparityExact, source.value()});
+    // The maps' disparity and the offset on top as recorded; a session from
+    // before offsets has the whole disparity in its maps.
+    if (row.disparityBaseExact.has_value() != row.disparityOffsetExact.has_value()) {
+      return Status::error(where + ": index row of set " + std::to_string(row.seq) +
+                           " has only one of disparity_base_exact and disparity_offset_exact");
+    }
+    if (row.disparityBaseExact) {
+      request.pipeline.realignment.recordedSets.push_back(
+          {row.seq, *row.disparityBaseExact, source.value(), *row.disparityOffsetExact});
+    } else {
+      request.pipeline.realignment.recordedSets.push_back(
+          {row.seq, *row.disparityExact, source.value(), 0.0});
+    }
     for (std::size_t c = 0; c < cameras; ++c) {
       const fs::path f = dir / row.rawFiles[c];
       if (!fs::is_regular_file(f, ec)) {

@@ -62,7 +62,9 @@ struct SetRecord {
   // CLOCK_MONOTONIC live, the recording's clock in a replay. What is looked up
   // at the set's time (the pose) is looked up at this one.
   std::int64_t captureNs = 0;
-  double disparityPx = 0.0;  // the disparity the set was aligned with
+  double disparityPx = 0.0;      // the disparity the set was aligned with (maps + offset)
+  double mapsDisparityPx = 0.0;  // the maps' disparity (SetPlan::mapsDisparityPx)
+  double offsetPx = 0.0;         // the offset applied on top (SetPlan::offsetPx)
   DisparitySource disparitySource = DisparitySource::kFixed;
   std::int64_t alignNs = 0;                                // time in the remaps
   double ssim = std::numeric_limits<double>::quiet_NaN();  // NaN: not measured

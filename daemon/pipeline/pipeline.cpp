@@ -291,6 +291,8 @@ void Pipeline::alignSet(FrameSet& raw, std::array<Frame*, kMaxCameras>& out) {
   for (int c = 0; c < raw.cameras; ++c) item.aligned.frames[c] = out[c];
   item.record.captureNs = raw.captureNs;
   item.record.disparityPx = item.plan.disparityPx();
+  item.record.mapsDisparityPx = item.plan.mapsDisparityPx;
+  item.record.offsetPx = item.plan.offsetPx;
   item.record.disparitySource = item.plan.source;
   item.record.alignNs = t1 - t0;
   item.aligned.disparityPx = item.record.disparityPx;

@@ -78,6 +78,10 @@ bool appendValue(char*& p, char* end, IndexField field, int camera, const IndexL
     case IndexField::kDisparityExact:
       // Shortest text that reads back (from_chars/strtod) to the identical double.
       return appendNumber(p, end, record.disparityPx);
+    case IndexField::kDisparityBaseExact:
+      return appendNumber(p, end, record.mapsDisparityPx);
+    case IndexField::kDisparityOffsetExact:
+      return appendNumber(p, end, record.offsetPx);
     case IndexField::kRawFile:
       std::snprintf(rel, sizeof rel, "raw/cam%d/%s", camera, rawFiles[camera]);
       return appendText(p, end, rel);
@@ -331,6 +335,15 @@ Status parseRow(const ColumnMap& m, const std::vector<std::string_view>& header,
           double v = 0.0;
           if (!parse(col, v)) return bad(col);
           row.disparityExact = v;
+        }
+        break;
+      case IndexField::kDisparityBaseExact:
+      case IndexField::kDisparityOffsetExact:
+        if (col >= 0) {
+          double v = 0.0;
+          if (!parse(col, v)) return bad(col);
+          (c.field == IndexField::kDisparityBaseExact ? row.disparityBaseExact
+                                                      : row.disparityOffsetExact) = v;
         }
         break;
       case IndexField::kRawFile:

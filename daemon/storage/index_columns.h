@@ -36,8 +36,10 @@ enum class IndexField : std::uint8_t {
   kQualityFlag,
   kFile,  // per camera
   kDisparityExact,
-  kRawFile,  // per camera
-  kLatDeg,   // the set's pose (SetPose): empty when unknown
+  kDisparityBaseExact,    // the maps' disparity (SetRecord::mapsDisparityPx)
+  kDisparityOffsetExact,  // the offset applied on top of them (SetRecord::offsetPx)
+  kRawFile,               // per camera
+  kLatDeg,                // the set's pose (SetPose): empty when unknown
   kLonDeg,
   kAltMslM,
   kAltAglM,
@@ -56,7 +58,7 @@ struct IndexColumn {
   bool required;         // readIndex() refuses an index without it
   std::size_t maxChars;  // longest value written
 };
-inline constexpr std::array<IndexColumn, 19> kIndexColumns{{
+inline constexpr std::array<IndexColumn, 21> kIndexColumns{{
     {IndexField::kSeq, "seq", "", false, IndexColumn::When::kAlways, true, 24},
     {IndexField::kTimestamp, "t_cam", "_ns", true, IndexColumn::When::kAlways, true, 24},
     {IndexField::kDisparityPx, "disparity_px", "", false, IndexColumn::When::kAlways, true, 40},
@@ -70,6 +72,10 @@ inline constexpr std::array<IndexColumn, 19> kIndexColumns{{
     {IndexField::kFile, "file_cam", "", true, IndexColumn::When::kAlways, true, 48},
     {IndexField::kDisparityExact, "disparity_exact", "", false, IndexColumn::When::kWithRaw, false,
      32},
+    {IndexField::kDisparityBaseExact, "disparity_base_exact", "", false,
+     IndexColumn::When::kWithRaw, false, 32},
+    {IndexField::kDisparityOffsetExact, "disparity_offset_exact", "", false,
+     IndexColumn::When::kWithRaw, false, 32},
     {IndexField::kRawFile, "raw_cam", "", true, IndexColumn::When::kWithRaw, false, 56},
     {IndexField::kLatDeg, "lat_deg", "", false, IndexColumn::When::kWithPose, false, 24},
     {IndexField::kLonDeg, "lon_deg", "", false, IndexColumn::When::kWithPose, false, 24},
@@ -102,8 +108,8 @@ std::size_t formatIndexRow(const IndexLayout& layout, const FrameSet& set, const
 // Reads index.csv back (for tools and tests). A torn last line (no newline, or
 // fewer columns than the header) is ignored; a malformed line elsewhere is an
 // error naming the line and the field. The ssim, ssim_scale, quality_flag,
-// disparity_exact, raw_cam<i> and pose columns are optional (raw_cam<i>: one
-// per camera or none).
+// disparity_exact, disparity_base_exact, disparity_offset_exact, raw_cam<i>
+// and pose columns are optional (raw_cam<i>: one per camera or none).
 struct IndexRow {
   std::uint64_t seq = 0;
   std::vector<std::int64_t> timestampsNs;
@@ -115,8 +121,12 @@ struct IndexRow {
   bool lowQuality = false;       // column quality_flag == "low"
   std::vector<std::string> files;
   std::optional<double> disparityExact;  // column disparity_exact (bit-exact)
-  std::vector<std::string> rawFiles;     // columns raw_cam<i>; empty without them
-  SetPose pose;                          // the pose columns; NaN where empty or absent
+  // Columns disparity_base_exact and disparity_offset_exact (bit-exact): the
+  // maps' disparity and the offset on top; disparity_exact is their sum.
+  std::optional<double> disparityBaseExact;
+  std::optional<double> disparityOffsetExact;
+  std::vector<std::string> rawFiles;  // columns raw_cam<i>; empty without them
+  SetPose pose;                       // the pose columns; NaN where empty or absent
 };
 Result<std::vector<IndexRow>> readIndex(const std::filesystem::path& indexCsv);
 

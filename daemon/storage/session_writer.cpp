@@ -598,6 +598,8 @@ Status SessionWriter::write(const FrameSet& set, std::optional<double> ssim, boo
   item.aligned = set;
   if (raw != nullptr) item.raw = *raw;
   item.record.disparityPx = set.disparityPx;
+  item.record.mapsDisparityPx =
+      set.disparityPx;  // a bare frame set: the whole disparity in its maps
   item.record.disparitySource = set.disparitySource;
   item.record.alignNs = set.alignNs;
   if (ssim.has_value()) item.record.ssim = *ssim;

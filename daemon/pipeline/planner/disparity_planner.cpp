@@ -103,7 +103,7 @@ bool DisparityPlanner::plan(FrameSet& raw, SetPlan& plan, std::string* why) {
   }
   plan.maps = current_;
   plan.mapsDisparityPx = current_->disparityPx;
-  plan.offsetPx = 0.0;  // the maps carry the whole disparity (a per-set offset is to come)
+  plan.offsetPx = offsetPx_;
   plan.source = source_;
   return true;
 }
@@ -138,6 +138,7 @@ bool DisparityPlanner::planRecorded(FrameSet& raw, std::string* why) {
   const RecordedSet& r = options_.recordedSets[k];
   raw.seq = r.seq;
   source_ = r.source;
+  offsetPx_ = r.offsetPx;
   disparitySource_.store(static_cast<int>(r.source), std::memory_order_relaxed);
   if (current_->disparityPx == r.disparityPx) return true;
   // The builder queues maps for every change of the recorded disparity in set

@@ -24,11 +24,14 @@
 namespace alignd {
 
 // One set of a recorded session (`alignd replay --session`): its recorded seq
-// and the exact disparity (and its source) it was aligned with.
+// and the exact disparity it was aligned with, as the maps' disparity and the
+// offset on top (a session recorded before offsets: the whole disparity in
+// the maps, offset 0), and its source.
 struct RecordedSet {
   std::uint64_t seq = 0;
-  double disparityPx = 0.0;
+  double disparityPx = 0.0;  // the maps'
   DisparitySource source = DisparitySource::kFixed;
+  double offsetPx = 0.0;
 };
 
 struct PlannerOptions {
@@ -142,6 +145,7 @@ class DisparityPlanner {
   std::atomic<MapSet*> mailbox_{nullptr};             // builder -> align (one slot)
   std::atomic<int> pendingSource_{0};                 // source of the maps in the mailbox
   DisparitySource source_ = DisparitySource::kFixed;  // align thread
+  double offsetPx_ = 0.0;                             // align thread: on top of current_
 
   // Re-alignment: maps for the recorded disparities in the order the sets
   // need them, built ahead by the builder (which keeps the last few it built).

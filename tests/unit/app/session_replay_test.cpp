@@ -6,12 +6,14 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -122,7 +124,8 @@ TEST_F(RawFramesTest, RawFramesAreStoredBesideTheAlignedOnesAndNamedByTheIndex) 
   std::getline(in, header);
   EXPECT_EQ(header,
             "seq,t_cam0_ns,t_cam1_ns,disparity_px,disparity_source,align_ms,ssim,file_cam0,"
-            "file_cam1,disparity_exact,raw_cam0,raw_cam1");
+            "file_cam1,disparity_exact,disparity_base_exact,disparity_offset_exact,raw_cam0,"
+            "raw_cam1");
   auto rows = readIndex(session / "index.csv");
   ASSERT_TRUE(rows) << rows.message();
   ASSERT_EQ(rows->size(), 3u);
@@ -134,6 +137,10 @@ TEST_F(RawFramesTest, RawFramesAreStoredBesideTheAlignedOnesAndNamedByTheIndex) 
     EXPECT_EQ(std::memcmp(&*row.disparityExact, &kDisparities[k], sizeof(double)), 0)
         << *row.disparityExact;
     EXPECT_NE(row.disparityPx, kDisparities[k]);
+    // The maps' disparity and the offset on top, each bit for bit (no offset here).
+    ASSERT_TRUE(row.disparityBaseExact.has_value() && row.disparityOffsetExact.has_value());
+    EXPECT_EQ(std::memcmp(&*row.disparityBaseExact, &kDisparities[k], sizeof(double)), 0);
+    EXPECT_EQ(*row.disparityOffsetExact, 0.0);
     ASSERT_EQ(row.rawFiles.size(), 2u);
     for (int c = 0; c < 2; ++c) {
       char name[64];
@@ -251,6 +258,77 @@ TEST_F(RawFramesTest, ReplayRequestFollowsTheRecordedSets) {
   EXPECT_FALSE(req.pipeline.alignment.trackDisparity);
   EXPECT_EQ(req.calibration, (session / "calibration" / "calibration-example.yml").string());
   EXPECT_EQ(req.storage.root, dir_ / "realigned");
+}
+
+// The maps' disparity and the offset on top are taken as recorded; an index
+// from before offsets (disparity_exact only) has the whole disparity in its
+// maps; one of the two columns without the other is an error.
+TEST_F(RawFramesTest, ReplayRequestTakesTheRecordedMapsDisparityAndOffset) {
+  const fs::path session = record(true);
+  writeRecord(session);
+  const fs::path index = session / "index.csv";
+  std::ifstream in(index);
+  std::string header, line;
+  std::getline(in, header);
+  std::vector<std::vector<std::string>> rows;
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string v; std::getline(ss, v, ',');) f.push_back(v);
+    rows.push_back(f);
+  }
+  in.close();
+  std::vector<std::string> names;
+  std::stringstream hs(header);
+  for (std::string v; std::getline(hs, v, ',');) names.push_back(v);
+  const auto col = [&](const std::string& n) {
+    return static_cast<std::size_t>(std::find(names.begin(), names.end(), n) - names.begin());
+  };
+  const auto write = [&](bool base, bool offset) {
+    std::ofstream out(index, std::ios::trunc);
+    for (std::size_t i = 0; i < names.size(); ++i) {
+      if ((!base && i == col("disparity_base_exact")) ||
+          (!offset && i == col("disparity_offset_exact"))) {
+        continue;
+      }
+      out << (i == 0 ? "" : ",") << names[i];
+    }
+    out << "\n";
+    for (std::size_t k = 0; k < rows.size(); ++k) {
+      for (std::size_t i = 0; i < names.size(); ++i) {
+        if ((!base && i == col("disparity_base_exact")) ||
+            (!offset && i == col("disparity_offset_exact"))) {
+          continue;
+        }
+        std::string v = rows[k][i];
+        if (i == col("disparity_base_exact")) v = "30.25";
+        if (i == col("disparity_offset_exact")) v = k == 1 ? "-0.75" : "0.5";
+        out << (i == 0 ? "" : ",") << v;
+      }
+      out << "\n";
+    }
+  };
+  write(true, true);
+  auto r = sessionReplayRequest(args(session));
+  ASSERT_TRUE(r) << r.message();
+  ASSERT_EQ(r->pipeline.realignment.recordedSets.size(), 3u);
+  for (std::size_t k = 0; k < 3; ++k) {
+    EXPECT_EQ(r->pipeline.realignment.recordedSets[k].disparityPx, 30.25);
+    EXPECT_EQ(r->pipeline.realignment.recordedSets[k].offsetPx, k == 1 ? -0.75 : 0.5);
+  }
+  write(false, false);
+  r = sessionReplayRequest(args(session));
+  ASSERT_TRUE(r) << r.message();
+  for (std::size_t k = 0; k < 3; ++k) {
+    EXPECT_EQ(std::memcmp(&r->pipeline.realignment.recordedSets[k].disparityPx, &kDisparities[k],
+                          sizeof(double)),
+              0);
+    EXPECT_EQ(r->pipeline.realignment.recordedSets[k].offsetPx, 0.0);
+  }
+  write(true, false);
+  r = sessionReplayRequest(args(session));
+  ASSERT_FALSE(r);
+  EXPECT_NE(r.message().find("disparity_offset_exact"), std::string::npos) << r.message();
 }
 
 TEST_F(RawFramesTest, SessionWithoutRawFramesIsAnErrorNamingItAndTheReason) {

@@ -82,14 +82,17 @@ TEST_F(DisparityPlannerTest, RequestSwapsInBetweenSetsAndEarlierSetsKeepTheirMap
   p->stop();
 }
 
-// Re-alignment: every set gets maps for exactly its recorded disparity and
-// its recorded seq and source, the maps built by the builder ahead of time.
+// Re-alignment: every set gets maps for exactly its recorded maps' disparity,
+// the recorded offset on top, its recorded seq and source, the maps built by
+// the builder ahead of time.
 TEST_F(DisparityPlannerTest, RecordedSetsGetTheirRecordedDisparity) {
   PlannerOptions o;
   const std::vector<double> px = {10.0, 10.0, 10.25, 10.25, 11.0, 10.0, 10.25};
+  // The offset on top of each set's maps, as recorded (SetPlan::offsetPx).
+  const std::vector<double> offset = {0.0, 0.375, -0.5, 0.0, 1.125, 0.0, 0.0625};
   for (std::size_t k = 0; k < px.size(); ++k) {
     o.recordedSets.push_back(
-        {100 + k, px[k], k == 0 ? DisparitySource::kFixed : DisparitySource::kTracked});
+        {100 + k, px[k], k == 0 ? DisparitySource::kFixed : DisparitySource::kTracked, offset[k]});
   }
   auto p = make(o, 10.0);
   ASSERT_TRUE(p);
@@ -101,6 +104,7 @@ TEST_F(DisparityPlannerTest, RecordedSetsGetTheirRecordedDisparity) {
     ASSERT_TRUE(p->plan(s, plan, &why)) << why;
     EXPECT_EQ(plan.mapsDisparityPx, px[k]) << k;
     EXPECT_EQ(plan.maps->disparityPx, px[k]) << k;
+    EXPECT_EQ(plan.offsetPx, offset[k]) << k;
     EXPECT_EQ(s.seq, 100 + k);
     EXPECT_EQ(plan.source, k == 0 ? DisparitySource::kFixed : DisparitySource::kTracked);
   }
