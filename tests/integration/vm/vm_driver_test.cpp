@@ -66,11 +66,15 @@ class RecordingSink final : public FrameSink {
   RecordingSink(cv::Size size, int type) : pool_(6, size, type) {}
   Frame* acquire() override { return refuse_ ? nullptr : pool_.tryAcquire(); }
   void deliver(Frame* frame) override {
+    // Read first: how many edges the log held when the source had labelled
+    // this frame (it labels just before delivering).
+    const std::int64_t logged = edges_ != nullptr ? edges_->count() : -1;
     double lo = 0, hi = 0;
     cv::minMaxLoc(frame->image, &lo, &hi);
     {
       std::lock_guard<std::mutex> lock(mutex_);
       infos_.push_back(frame->info);
+      loggedAtDelivery_.push_back(logged);
       minValue_ = std::min(minValue_, lo);
       maxValue_ = std::max(maxValue_, hi);
       if (lo == hi) ++flatImages_;
@@ -102,7 +106,13 @@ class RecordingSink final : public FrameSink {
     std::lock_guard<std::mutex> lock(mutex_);
     return infos_;
   }
-  bool refuse_ = false;  // set before start: every acquire() fails
+  // Per frame in infos(): the count of `edges_` at its delivery (-1 without).
+  std::vector<std::int64_t> loggedAtDelivery() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return loggedAtDelivery_;
+  }
+  const TriggerLog* edges_ = nullptr;  // set before start, to note its count per frame
+  bool refuse_ = false;                // set before start: every acquire() fails
   double minValue_ = 1e9;
   double maxValue_ = -1;
   int flatImages_ = 0;
@@ -116,6 +126,7 @@ class RecordingSink final : public FrameSink {
   std::mutex mutex_;
   std::condition_variable endedCv_;
   std::vector<FrameInfo> infos_;
+  std::vector<std::int64_t> loggedAtDelivery_;
 };
 
 void expectWellFormedStream(const V4l2Source& source, RecordingSink& sink) {
@@ -488,6 +499,7 @@ TEST_F(GpioSimTest, V4l2FramesAreLabelledWithTheNearestPulse) {
   V4l2Source source(vo);
   ASSERT_TRUE(source.open());
   RecordingSink sink(source.frameSize(), source.frameType());
+  sink.edges_ = &trigger.log();
   ASSERT_TRUE(trigger.start());
   std::this_thread::sleep_for(200ms);  // the first pulses
   ASSERT_TRUE(source.start(sink));
@@ -495,9 +507,12 @@ TEST_F(GpioSimTest, V4l2FramesAreLabelledWithTheNearestPulse) {
   source.stop();
   trigger.stop();
   const auto infos = sink.infos();
+  const auto logged = sink.loggedAtDelivery();
   ASSERT_GE(infos.size(), 5u);
+  ASSERT_EQ(logged.size(), infos.size());
   int labelled = 0;
-  for (const auto& f : infos) {
+  for (std::size_t i = 0; i < infos.size(); ++i) {
+    const FrameInfo& f = infos[i];
     if (f.triggerId < 0) {
       EXPECT_EQ(f.captureNs, f.deviceTimestampNs);  // vivid stamps CLOCK_MONOTONIC
       continue;
@@ -508,10 +523,15 @@ TEST_F(GpioSimTest, V4l2FramesAreLabelledWithTheNearestPulse) {
     EXPECT_LE(std::abs(got.monotonicNs - f.deviceTimestampNs), kTolerance);
     // The capture time is the edge's, not the driver's stamp.
     EXPECT_EQ(f.captureNs, got.monotonicNs);
-    // The nearest pulse now, unless that one came after the frame was handled.
+    // The nearest pulse now, unless that one was not yet in the log when the
+    // frame was labelled. Told by the log's count at delivery, not by the
+    // edge's time: the trigger thread stamps an edge before it logs it, and
+    // under an emulated VM's load it can log it 100 ms and more later.
     const TriggerEvent nearest = trigger.log().closest(f.deviceTimestampNs, kTolerance);
     if (nearest.id != f.triggerId) {
-      EXPECT_GT(nearest.monotonicNs, f.hostMonotonicNs);
+      EXPECT_GE(nearest.id, logged[i])
+          << "pulse " << nearest.id << " was nearer and logged (" << logged[i]
+          << " edges) when frame " << f.sequence << " got pulse " << f.triggerId;
     }
   }
   // Only frames dequeued in a gap of more than two periods in the pulse train
