@@ -15,29 +15,14 @@
 #include "daemon/remap/fast_remapper.h"
 #include "daemon/remap/remap_offset.h"
 #include "daemon/remap/remapper.h"
+#include "tests/unit/remap/test_maps.h"
 
 namespace alignd {
 namespace {
 
-struct Maps {
-  cv::Mat xy;
-  cv::Mat fraction;
-};
-
-// A rectification map like the payload's (as remap_test.cpp).
-Maps rectificationMaps(cv::Size size, double shiftPx) {
-  const double f = 9434.0;
-  const cv::Matx33d k(f, 0, size.width / 2.0 - 3.5, 0, f * 1.0004, size.height / 2.0 + 2.25, 0, 0,
-                      1);
-  const cv::Matx<double, 1, 5> dist(-0.21, 0.9, 0.0004, -0.0003, 0.0);
-  cv::Matx33d r;
-  cv::Rodrigues(cv::Vec3d(0.3 * CV_PI / 180.0, -0.2 * CV_PI / 180.0, 0.4 * CV_PI / 180.0), r);
-  cv::Matx33d p = k;
-  p(0, 2) += shiftPx;
-  Maps m;
-  cv::initUndistortRectifyMap(k, dist, r, p, size, CV_16SC2, m.xy, m.fraction);
-  return m;
-}
+using test::Maps;
+using test::randomMaps;
+using test::rectificationMaps;
 
 cv::Mat texture(cv::Size size, int type, std::uint32_t seed) {
   cv::Mat img(size, type);
@@ -125,19 +110,7 @@ TEST_P(OffsetDepth, HostileMapsAndDerivativesMatchOpenCv) {
   // Odd sizes (a row tail, a partial last block), random positions around
   // every edge and random large derivatives.
   const cv::Size out(203, 77), srcSize(190, 81);
-  std::mt19937 rng(11);
-  std::uniform_int_distribution<int> dx(-40, srcSize.width + 40), dy(-40, srcSize.height + 40);
-  std::uniform_int_distribution<int> df(0, 65535);
-  Maps m;
-  m.xy.create(out, CV_16SC2);
-  m.fraction.create(out, CV_16UC1);
-  for (int y = 0; y < out.height; ++y) {
-    for (int x = 0; x < out.width; ++x) {
-      m.xy.at<cv::Vec2s>(y, x) =
-          cv::Vec2s(static_cast<short>(dx(rng)), static_cast<short>(dy(rng)));
-      m.fraction.at<std::uint16_t>(y, x) = static_cast<std::uint16_t>(df(rng));
-    }
-  }
+  const Maps m = randomMaps(out, srcSize, 11);
   const cv::Mat src = texture(srcSize, type, 9);
   for (std::uint32_t seed = 1; seed <= 4; ++seed) {
     const cv::Mat d = randomDerivative(out, seed, 3.0);
